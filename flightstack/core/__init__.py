@@ -1,0 +1,1 @@
+"""Shared types, errors, frames and clocks: the vocabulary every layer speaks."""
