@@ -1,0 +1,221 @@
+"""The ``flightstack`` command line.
+
+Exit codes (contracts.md): ``run``: 0 completed and expectations held; 1 failsafe, refused arm
+or pre-arm check, or failed expectation; 2 invalid input; 3 backend unreachable or link lost
+(2 wins over 3, 3 over 1). ``check``: 0 or 2. Other commands: 0, 2 invalid input, 3 backend
+unreachable. Errors are one line; ``--debug`` adds the traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import traceback
+from collections.abc import Sequence
+
+from flightstack.core.errors import BackendUnreachable, ConfigError, LinkLost
+
+EXIT_OK = 0
+EXIT_FAIL = 1
+EXIT_INPUT = 2
+EXIT_BACKEND = 3
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports bad arguments in one line with exit code 2 (no usage dump)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        sys.stderr.write(f"flightstack {self.prog.split()[-1]}: error: {message}\n")
+        raise SystemExit(EXIT_INPUT)
+
+
+def _seed(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"seed must be a non-negative integer, not {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"seed must be a non-negative integer, not {text!r}")
+    return v
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, not {text!r}") from None
+    if not v > 0 or v != v or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a positive number, not {text!r}")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="flightstack", description="GPS-denied quadrotor flight stack with UDE control")
+    p.add_argument("--debug", action="store_true", help="show tracebacks and debug logging")
+    sub = p.add_subparsers(dest="command", parser_class=_Parser)
+
+    r = sub.add_parser("run", help="fly a mission (simulator by default)")
+    r.add_argument("mission", help="mission YAML file")
+    r.add_argument(
+        "--backend", default="sim", help="sim | sim:attitude | px4:<url> | asctec:<port>[?mode=hl&baud=N]"
+    )
+    r.add_argument(
+        "--flow", default=None, help="PX4FLOW source for hardware backends (pymavlink URL or serial port)"
+    )
+    r.add_argument("--log", default=None, help="flight log CSV path (default runs/<mission>-<time>.csv)")
+    r.add_argument(
+        "--seed", type=_seed, default=None, help="random seed for the simulator (default: mission's, else 0)"
+    )
+    r.add_argument("--realtime", action="store_true", help="pace the simulator in real time")
+    r.add_argument(
+        "--report", default=None, metavar="DIR", help="write the flight report into DIR at the end"
+    )
+    r.add_argument("--ulog", action="store_true", help="also write the log as ULog (LOG.ulg)")
+    r.add_argument(
+        "--max-duration",
+        type=_positive_float,
+        default=None,
+        metavar="S",
+        help="stop the flight after S seconds of mission time (CI shortened flights)",
+    )
+    r.add_argument("--quiet", action="store_true", help="no live status line")
+
+    c = sub.add_parser("check", help="validate mission files without flying")
+    c.add_argument("missions", nargs="+")
+
+    rep = sub.add_parser("report", help="Table 3 figures and plots from a flight log")
+    rep.add_argument("log")
+    rep.add_argument("--out", default=None)
+    rep.add_argument("--window", default=None, metavar="A:B")
+    rep.add_argument("--json", action="store_true")
+    rep.add_argument("--compare", default=None, metavar="LOG2", help="second log for a side-by-side figure")
+
+    pr = sub.add_parser("probe", help="connect, command nothing, print what the vehicle reports")
+    pr.add_argument("backend")
+    pr.add_argument("--seconds", type=_positive_float, default=3.0)
+    pr.add_argument("--json", action="store_true")
+    pr.add_argument("--flow", default=None)
+
+    sv = sub.add_parser(
+        "sim-vehicle", help="run the simulator as a MAVLink (PX4-like) or AscTec serial vehicle"
+    )
+    g = sv.add_mutually_exclusive_group(required=True)
+    g.add_argument("--mavlink", metavar="URL", help="pymavlink URL, e.g. udpout:127.0.0.1:14540")
+    g.add_argument(
+        "--asctec", nargs="?", const="", metavar="PORT", help="serial port (default: create a pty)"
+    )
+    sv.add_argument(
+        "--flow", default=None, metavar="URL", help="emit the simulated PX4FLOW on this MAVLink URL"
+    )
+    sv.add_argument("--seed", type=_seed, default=0)
+    sv.add_argument("--vehicle", default="hummingbird")
+    sv.add_argument("--sensors", default="default")
+    sv.add_argument("--mode", choices=("ll", "hl"), default="ll", help="AscTec interface")
+    sv.add_argument("--baud", type=int, default=None, help="AscTec baud (ll: 57600, hl: 921600)")
+    sv.add_argument("--duration", type=_positive_float, default=None, metavar="S")
+    sv.add_argument(
+        "--pilot", default=None, metavar="YAML", help="mission file whose pilot: section scripts the RC pilot"
+    )
+
+    b = sub.add_parser("bench", help="benchmarks")
+    b.add_argument("--quick", action="store_true")
+    b.add_argument("--json", action="store_true")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.debug else logging.WARNING,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    if args.command is None:
+        parser.print_help()
+        return EXIT_INPUT
+    try:
+        return _dispatch(args)
+    except ConfigError as exc:
+        _err(args, exc)
+        return EXIT_INPUT
+    except (BackendUnreachable, LinkLost) as exc:
+        _err(args, exc)
+        return EXIT_BACKEND
+    except KeyboardInterrupt:
+        sys.stderr.write("flightstack: interrupted\n")
+        return EXIT_FAIL
+    except Exception as exc:  # last resort: one line, never a traceback without --debug
+        _err(args, exc, prefix="internal error")
+        return EXIT_FAIL
+
+
+def _err(args: argparse.Namespace, exc: BaseException, prefix: str = "error") -> None:
+    if getattr(args, "debug", False):
+        traceback.print_exception(exc)
+    msg = str(exc).replace("\n", " ") or type(exc).__name__
+    sys.stderr.write(f"flightstack {args.command}: {prefix}: {msg}\n")
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    if args.command == "run":
+        from flightstack.runtime.run import run_main
+
+        return run_main(args)
+    if args.command == "check":
+        from flightstack.mission.check import check_main
+
+        return check_main(list(args.missions))
+    if args.command == "report":
+        from flightstack.report.cli import report_main
+
+        return report_main(args.log, args.out, args.window, args.json, args.compare)
+    if args.command == "probe":
+        from flightstack.runtime.probe import probe_main
+
+        return probe_main(args)
+    if args.command == "sim-vehicle":
+        return _sim_vehicle(args)
+    if args.command == "bench":
+        from flightstack.bench import bench_main
+
+        return bench_main(quick=args.quick, as_json=args.json)
+    raise ConfigError(f"unknown command {args.command!r}")
+
+
+def _sim_vehicle(args: argparse.Namespace) -> int:
+    pilot = None
+    if args.pilot:
+        from flightstack.mission.schema import load_mission
+
+        pilot = load_mission(args.pilot).pilot
+    if args.mavlink is not None:
+        from sim_backend.mavlink_vehicle import run_mavlink_vehicle
+
+        return run_mavlink_vehicle(
+            args.mavlink,
+            args.flow,
+            seed=args.seed,
+            vehicle=args.vehicle,
+            sensors=args.sensors,
+            duration_s=args.duration,
+            pilot_script=pilot,
+        )
+    from sim_backend.asctec_vehicle import run_asctec_vehicle
+
+    baud = args.baud if args.baud is not None else (57600 if args.mode == "ll" else 921600)
+    return run_asctec_vehicle(
+        args.asctec or None,
+        args.flow,
+        mode=args.mode,
+        baud=baud,
+        seed=args.seed,
+        vehicle=args.vehicle,
+        sensors=args.sensors,
+        duration_s=args.duration,
+        pilot_script=pilot,
+    )
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

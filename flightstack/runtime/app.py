@@ -1,0 +1,647 @@
+"""The flight: one ``asyncio.TaskGroup`` owns every loop.
+
+Loops (defaults): estimator at sensor rate (woken by each IMU sample), position loop 100 Hz
+(estimate -> safety supervisor -> mission -> UDE position controller -> log row), attitude loop
+500 Hz (UDE attitude controller -> mixer -> rotor speeds; only for motor-level backends; in
+real-time mode it runs on its own thread, see ``attitude_thread.py``), a watchdog at 50 Hz that
+notices a stalled loop, plus the backend's and the PX4FLOW source's own I/O tasks.
+
+Latest-value mailboxes connect the loops, never queues. ``dt`` for the controllers is fixed
+at their rates (they are discretised once); sample ages are measured against the sample
+timestamps and feed the supervisor's staleness rules.
+
+Failure handling: any task that raises cancels the group; the ``finally`` runs the safe path
+(release control to the pilot / vehicle failsafe; disarm on the ground) under its own timeout
+and closes the log, so every row up to the failure is on disk. SIGINT/SIGTERM: the first asks
+the supervisor to land now, the second stops the flight through the same safe path.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import signal
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from flightstack.core.backend import VehicleBackend
+from flightstack.core.disturbances import DisturbanceSet
+from flightstack.core.errors import (
+    BackendError,
+    CommandRejected,
+    LinkLost,
+    PreArmCheckFailed,
+)
+from flightstack.core.types import (
+    AttitudeThrustCommand,
+    CommandLevel,
+    MotorCommand,
+    Reference,
+    StateEstimate,
+)
+from flightstack.runtime.attitude_thread import RealtimeLoopThread
+from flightstack.runtime.stats import LoopStats
+
+log = logging.getLogger(__name__)
+
+G_M_S2 = 9.80665
+ATTITUDE_RATE_HZ = 500.0
+POSITION_RATE_HZ = 100.0
+WATCHDOG_RATE_HZ = 50.0
+PREARM_WAIT_S = 3.0  # how long we wait for fresh sensors before refusing to arm
+SAFE_STOP_TIMEOUT_S = 2.0  # bound on the safe path's backend calls
+MAX_FLIGHT_MARGIN_S = 120.0  # a mission that overruns its nominal duration by this is aborted
+STATUS_PERIOD_S = 0.5
+
+
+class StopFlight(Exception):
+    """Raised inside the TaskGroup to end the flight (normal end or stop request)."""
+
+
+@dataclass
+class FlightOutcome:
+    completed: bool = False
+    failsafes: list[str] = field(default_factory=list)
+    error: BaseException | None = None
+    refused: str | None = None  # pre-arm / arm refusal reason
+    link_lost: bool = False
+    aborted: str | None = None  # signal / crash / timeout
+    stats: dict[str, dict[str, float]] = field(default_factory=dict)
+    end_mode: str = "disarmed"
+
+
+class _Mailbox:
+    """Position-loop -> attitude-loop hand-over: one immutable tuple, replaced atomically."""
+
+    __slots__ = ("value",)
+
+    def __init__(self) -> None:
+        self.value: tuple[float, float, float, float, float] | None = None  # t, roll, pitch, yaw, thrust
+
+
+class Flight:
+    """Wires estimator, controllers, supervisor, mission runner, backend and log for one flight."""
+
+    def __init__(
+        self,
+        *,
+        backend: VehicleBackend,
+        components: Any,
+        log_writer: Any,
+        flow_source: Any | None = None,
+        realtime: bool = False,
+        status: bool = False,
+        max_duration_s: float | None = None,
+        events_out: list[tuple[float, str, str]] | None = None,
+        test_hooks: dict[str, Callable[..., Any]] | None = None,
+    ) -> None:
+        self.backend = backend
+        self.c = components
+        self.logw = log_writer
+        self.flow_source = flow_source
+        self.realtime = realtime
+        self.status = status
+        self.max_duration_s = max_duration_s
+        self.events: list[tuple[float, str, str]] = events_out if events_out is not None else []
+        self.hooks = test_hooks or {}
+        self.outcome = FlightOutcome()
+        self.att_stats = LoopStats("attitude", 1.0 / ATTITUDE_RATE_HZ)
+        self.pos_stats = LoopStats("position", 1.0 / POSITION_RATE_HZ)
+        self.est_stats = LoopStats("estimator", 0.0)
+        self._mailbox = _Mailbox()
+        self._autonomous = False
+        self._engaged = False
+        self._t0_s = math.nan
+        self._stop_requests = 0
+        self._land_requested = False
+        self._done = False
+        self._last_tau = (math.nan, math.nan, math.nan)
+        self._last_att_ude = (math.nan, math.nan, math.nan)
+        self._thrust_n = 0.0
+        self._mode = "disarmed"
+        self._phase = ""
+        self._frozen_until_s = -math.inf
+        self._att_thread: RealtimeLoopThread | None = None
+        self._has_truth = backend.truth() is not None
+        self._imu_seq = 0
+        self._flow_seq = 0
+        self._range_seq = 0
+        self._last_status_wall = 0.0
+        self.dist: DisturbanceSet = components.disturbances
+
+    # ------------------------------------------------------------------ helpers
+    def now(self) -> float:
+        return asyncio.get_running_loop().time()
+
+    def mission_time(self, now_s: float) -> float:
+        return now_s - self._t0_s if not math.isnan(self._t0_s) else 0.0
+
+    def event(self, t_s: float, name: str, detail: str) -> None:
+        self.events.append((t_s, name, detail))
+        self.logw.event(t_s, name, detail)
+        if name in ("mode", "failsafe", "pilot", "error"):
+            log.info("%.2f %s %s", t_s, name, detail)
+
+    # ------------------------------------------------------------------ main
+    async def run(self) -> FlightOutcome:
+        loop = asyncio.get_running_loop()
+        installed: list[int] = []
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+                loop.add_signal_handler(sig, self._on_signal)
+                installed.append(sig)
+        try:
+            async with asyncio.TaskGroup() as tg:
+                tg.create_task(self._guard(self.backend.run(), "backend"))
+                if self.flow_source is not None:
+                    tg.create_task(self._guard(self.flow_source.run(), "flow"))
+                tg.create_task(self._estimator_loop())
+                tg.create_task(self._director(tg))
+        except* StopFlight:
+            pass
+        except* (LinkLost, BackendError) as eg:
+            exc = eg.exceptions[0]
+            self.outcome.error = exc
+            if isinstance(exc, LinkLost):
+                self.outcome.link_lost = True
+            elif isinstance(exc, CommandRejected | PreArmCheckFailed):
+                self.outcome.refused = str(exc)
+            self.event(self._t_rel(), "error", f"{type(exc).__name__}: {exc}")
+            await self._safe_path()
+        except* Exception as eg:  # a task crashed: the safe path, then report it
+            exc = eg.exceptions[0]
+            self.outcome.error = exc
+            self.outcome.aborted = f"task crashed: {type(exc).__name__}: {exc}"
+            self.event(self._t_rel(), "error", f"task crash: {type(exc).__name__}: {exc}")
+            await self._safe_path()
+        finally:
+            if self._att_thread is not None:
+                self._att_thread.stop()
+            for sig in installed:
+                loop.remove_signal_handler(sig)
+            self.outcome.stats = {
+                "attitude": self.att_stats.summary(),
+                "position": self.pos_stats.summary(),
+                "estimator": self.est_stats.summary(),
+            }
+            self.outcome.end_mode = self._mode
+        return self.outcome
+
+    def _t_rel(self) -> float:
+        try:
+            return self.mission_time(self.now())
+        except RuntimeError:
+            return math.nan
+
+    async def _guard(self, coro: Any, name: str) -> None:
+        await coro
+
+    def _on_signal(self) -> None:
+        self._stop_requests += 1
+        if self._stop_requests == 1 and self._autonomous and not self._done:
+            self._land_requested = True
+            self.event(self._t_rel(), "operator", "signal: land now (signal again to stop at once)")
+        else:
+            self.outcome.aborted = "stopped by signal"
+            self._done = True
+
+    async def _safe_path(self) -> None:
+        """Release control to the pilot / vehicle failsafe; disarm when on the ground. Bounded."""
+        self._autonomous = False
+        if self._att_thread is not None:
+            self._att_thread.stop()
+        try:
+            async with asyncio.timeout(SAFE_STOP_TIMEOUT_S):
+                await asyncio.shield(self.backend.release_control())
+                truth = self.backend.truth()
+                if truth is None or truth.on_ground:
+                    await asyncio.shield(self.backend.disarm())
+        except (TimeoutError, BackendError, OSError) as exc:
+            log.warning("safe path incomplete: %s", exc)
+        self._set_mode_direct("manual" if self._mode not in ("disarmed",) else "disarmed", "safe path")
+
+    def _set_mode_direct(self, mode: str, reason: str) -> None:
+        if mode != self._mode:
+            self.event(self._t_rel(), "mode", f"{self._mode}->{mode}: {reason}")
+            self._mode = mode
+
+    # ------------------------------------------------------------------ estimator
+    async def _estimator_loop(self) -> None:
+        est = self.c.estimator
+        b = self.backend
+        flow_src = self.flow_source if self.flow_source is not None else b
+        imu_box = b.imu
+        while True:
+            imu = await imu_box.wait_newer(self._imu_seq)
+            self._imu_seq = imu_box.seq
+            t = self.now()
+            est.on_imu(imu)
+            if flow_src.flow.seq != self._flow_seq:
+                self._flow_seq = flow_src.flow.seq
+                f = flow_src.flow.get()
+                if f is not None:
+                    est.on_flow(f)
+            if flow_src.range.seq != self._range_seq:
+                self._range_seq = flow_src.range.seq
+                r = flow_src.range.get()
+                if r is not None:
+                    est.on_range(r)
+            self.est_stats.tick(t, t, 0.0, t - imu.timestamp_s)
+
+    # ------------------------------------------------------------------ director
+    async def _director(self, tg: asyncio.TaskGroup) -> None:
+        """Pre-arm, arm, start the loops, wait for the end."""
+        c = self.c
+        b = self.backend
+        loop = asyncio.get_running_loop()
+        # wait for fresh sensors, then the pre-arm checks
+        t_start = self.now()
+        failures: list[str] = []
+        while True:
+            await asyncio.sleep(0.05)
+            c.estimator.set_on_ground(self.now(), True)
+            inputs = self._supervisor_inputs(self.now(), c.estimator.estimate(self.now()))
+            failures = c.prearm(inputs)
+            if not failures:
+                break
+            if self.now() - t_start > PREARM_WAIT_S:
+                self.outcome.refused = f"pre-arm check failed: {failures[0]}"
+                self.event(0.0, "prearm", "refused: " + ", ".join(failures))
+                raise PreArmCheckFailed(failures[0])
+        self.event(0.0, "prearm", "ok")
+        await b.arm()
+        now = self.now()
+        self._t0_s = now
+        if hasattr(b, "start_mission_clock"):
+            b.start_mission_clock(now)
+        c.estimator.reset_xy(now)
+        c.estimator.set_on_ground(now, False)
+        self._apply_decision(0.0, c.supervisor_handle(0.0, "ARM"))
+        self._apply_decision(0.0, c.supervisor_handle(0.0, "TAKEOFF_START"))
+        self._dist_state = {d.name: False for d in self.dist.items}
+        self._engage(c.estimator.estimate(now))
+        if b.command_level is CommandLevel.MOTOR:
+            if self.realtime:
+                self._att_thread = RealtimeLoopThread(
+                    "attitude", 1.0 / ATTITUDE_RATE_HZ, self._attitude_step_threadsafe, self.att_stats
+                )
+                self._att_thread.start()
+            else:
+                tg.create_task(self._attitude_loop())
+        tg.create_task(self._watchdog_loop())
+        await self._position_loop()
+        # normal end: disarm on the ground
+        with contextlib.suppress(BackendError):
+            truth = b.truth()
+            if self._mode in ("disarmed", "land") or truth is None or truth.on_ground:
+                await b.disarm()
+        del loop
+        raise StopFlight()
+
+    def _engage(self, est: StateEstimate) -> None:
+        """Bumpless: controllers start from the current attitude and thrust."""
+        thrust = self._thrust_n if self._thrust_n > 0 else 0.0
+        self.c.position.engage(est, thrust, est.roll_rad, est.pitch_rad)
+        if self.c.attitude is not None:
+            self.c.attitude.engage()
+        self._engaged = True
+
+    # ------------------------------------------------------------------ attitude loop
+    async def _attitude_loop(self) -> None:
+        period = 1.0 / ATTITUDE_RATE_HZ
+        loop = asyncio.get_running_loop()
+        t0 = loop.time()
+        k = 0
+        while not self._done:
+            k += 1
+            deadline = t0 + k * period
+            delay = deadline - loop.time()
+            await asyncio.sleep(delay if delay > 0 else 0)
+            start = loop.time()
+            await self._attitude_step(start)
+            self.att_stats.tick(start, deadline, 0.0)
+
+    def _attitude_compute(self, now_s: float) -> MotorCommand | None:
+        if not self._autonomous:
+            return None
+        box = self._mailbox.value
+        imu = self.backend.imu.get()
+        if box is None or imu is None:
+            return None
+        _, roll_r, pitch_r, yaw_r, thrust = box
+        out = self.c.attitude.step(
+            roll_r,
+            pitch_r,
+            yaw_r,
+            imu.roll_rad,
+            imu.pitch_rad,
+            imu.yaw_rad,
+            imu.rate_x_rad_s,
+            imu.rate_y_rad_s,
+            imu.rate_z_rad_s,
+        )
+        tr, tp, ty = out.tau_roll_nm, out.tau_pitch_nm, out.tau_yaw_nm
+        mt = now_s - self._t0_s
+        d = self.dist
+        if d.has("tau_roll"):
+            tr += d.at("tau_roll", mt)
+        if d.has("tau_pitch"):
+            tp += d.at("tau_pitch", mt)
+        if d.has("tau_yaw"):
+            ty += d.at("tau_yaw", mt)
+        self._last_tau = (tr, tp, ty)
+        self._last_att_ude = (out.ude_roll_rad_s2, out.ude_pitch_rad_s2, out.ude_yaw_rad_s2)
+        w = self.c.mixer.mix(thrust, tr, tp, ty)
+        return MotorCommand(now_s, w)
+
+    async def _attitude_step(self, now_s: float) -> None:
+        cmd = self._attitude_compute(now_s)
+        if cmd is not None:
+            await self.backend.send_motors(cmd)
+
+    def _attitude_step_threadsafe(self, now_s: float) -> None:
+        cmd = self._attitude_compute(now_s)
+        if cmd is not None:
+            self.backend.send_motors_nowait(cmd)  # type: ignore[attr-defined]
+
+    # ------------------------------------------------------------------ watchdog
+    async def _watchdog_loop(self) -> None:
+        """Independent of the position loop: notices it (or the attitude thread) stalling."""
+        period = 1.0 / WATCHDOG_RATE_HZ
+        limit = self.c.loop_stall_s
+        while not self._done:
+            await asyncio.sleep(period)
+            now = self.now()
+            if self._att_thread is not None and self._att_thread.error is not None:
+                raise RuntimeError(f"attitude thread failed: {self._att_thread.error!r}")
+            age = now - self.pos_stats.last_tick_s
+            if self._autonomous and age > limit:
+                self._autonomous = False
+                mt = self.mission_time(now)
+                self.event(mt, "failsafe", f"loop_stall position loop silent {age * 1e3:.0f} ms")
+                if "loop_stall" not in self.outcome.failsafes:
+                    self.outcome.failsafes.append("loop_stall")
+                self._set_mode_direct("manual", "loop stall: autonomy dropped")
+                await self.backend.release_control()
+                self.c.supervisor_force_manual(mt, "loop_stall")
+
+    # ------------------------------------------------------------------ position loop
+    def _supervisor_inputs(self, now_s: float, est: StateEstimate) -> Any:
+        b = self.backend
+        fs = self.flow_source if self.flow_source is not None else b
+        flow = fs.flow.get()
+        rng = fs.range.get()
+        imu = b.imu.get()
+        bat = b.battery.get()
+        truth = b.truth()
+        return self.c.make_inputs(
+            now_s=self.mission_time(now_s) if not math.isnan(self._t0_s) else 0.0,
+            estimate=est,
+            flow_age_s=(now_s - flow.timestamp_s) if flow else math.inf,
+            range_age_s=(now_s - rng.timestamp_s) if rng else math.inf,
+            imu_age_s=(now_s - imu.timestamp_s) if imu else math.inf,
+            flow_quality=flow.quality if flow else 0,
+            link=b.link.get(),
+            rc=b.rc.get(),
+            battery_v=bat.voltage_v if bat else math.nan,
+            attitude_loop_age_s=(now_s - self.att_stats.last_tick_s)
+            if b.command_level is CommandLevel.MOTOR and self.att_stats.ticks
+            else 0.0,
+            position_loop_age_s=(now_s - self.pos_stats.last_tick_s) if self.pos_stats.ticks else 0.0,
+            armed=self._mode != "disarmed",
+            on_ground=truth.on_ground if truth is not None else self._mode in ("disarmed", "armed"),
+        )
+
+    def _apply_decision(self, mt: float, decision: Any) -> None:
+        for ev, detail in decision.events:
+            self.event(mt, ev, detail)
+            if ev == "failsafe":
+                name = detail.split()[0] if detail else detail
+                if name not in self.outcome.failsafes:
+                    self.outcome.failsafes.append(name)
+        self._mode = decision.mode.value if hasattr(decision.mode, "value") else str(decision.mode)
+
+    async def _position_loop(self) -> None:
+        c = self.c
+        b = self.backend
+        loop = asyncio.get_running_loop()
+        period = 1.0 / POSITION_RATE_HZ
+        t0 = self._t0_s
+        k = 0
+        level_motor = b.command_level is CommandLevel.MOTOR
+        prev_phase = "takeoff"
+        deadline_total = c.runner.duration_s() + MAX_FLIGHT_MARGIN_S
+        if self.max_duration_s is not None:
+            deadline_total = min(deadline_total, self.max_duration_s)
+        freeze_windows = c.freeze_windows
+        was_autonomous = True
+        self._autonomous = True
+        while not self._done:
+            deadline = t0 + k * period
+            k += 1
+            delay = deadline - loop.time()
+            await asyncio.sleep(delay if delay > 0 else 0)
+            now = loop.time()
+            mt = now - t0
+            # injected loop freeze (fault 'loop_freeze'): the loop stops ticking for the window
+            if freeze_windows:
+                fz = next((w for w in freeze_windows if w[0] <= mt < w[1]), None)
+                if fz is not None:
+                    freeze = self.hooks.get("freeze")
+                    if freeze is not None:
+                        freeze(fz[1] - mt)  # test hook: a real CPU-bound stall of the event loop
+                    else:
+                        await asyncio.sleep(fz[1] - mt)
+                    continue
+            est = c.estimator.estimate(now)
+            truth = b.truth()
+            # ---- safety
+            if self._land_requested:
+                self._land_requested = False
+                self._apply_decision(mt, c.supervisor_handle(mt, "OPERATOR_LAND"))
+            decision = c.supervisor_update(self._supervisor_inputs(now, est))
+            self._apply_decision(mt, decision)
+            autonomous = bool(decision.autonomous) and self._autonomous_allowed()
+            if autonomous != was_autonomous:
+                if not autonomous:
+                    await b.release_control()
+                else:
+                    if hasattr(b, "resume_control"):
+                        await b.resume_control()
+                    self._engage(est)
+                    c.runner.resume(mt, est)
+                was_autonomous = autonomous
+            self._autonomous = autonomous
+            mode = self._mode
+            if mode == "emergency":
+                await b.disarm()
+                self._done = True
+            if mode == "hold" and not c.runner_holding:
+                c.runner.hold(mt, est)
+                c.runner_holding = True
+            elif mode != "hold" and c.runner_holding and mode in ("mission", "takeoff"):
+                c.runner.resume(mt, est)
+                c.runner_holding = False
+            if mode == "land" and not c.runner_landing and prev_phase != "land":
+                c.runner.land_now(mt, est)
+                c.runner_landing = True
+            # ---- mission
+            hover = c.hover_thrust_n
+            ms = c.runner.step(mt, est, self._thrust_n, hover)
+            if ms.phase != prev_phase:
+                self.event(mt, "phase", f"{prev_phase}->{ms.phase} ({ms.segment})")
+                if ms.phase == "mission" and prev_phase == "takeoff":
+                    self._apply_decision(mt, c.supervisor_handle(mt, "TAKEOFF_DONE"))
+                elif ms.phase == "land":
+                    self._apply_decision(mt, c.supervisor_handle(mt, "MISSION_DONE"))
+                elif ms.phase == "done":
+                    self._apply_decision(mt, c.supervisor_handle(mt, "TOUCHDOWN"))
+                    await b.disarm()
+                    self._apply_decision(mt, c.supervisor_handle(mt, "DISARM"))
+                    c.estimator.set_on_ground(now, True)
+                    self.outcome.completed = True
+                    self._done = True
+                prev_phase = ms.phase
+            ref = ms.ref
+            self._phase = ms.segment
+            # ---- disturbances (events on their edges)
+            self._disturbance_events(mt)
+            # ---- control
+            roll_ref = pitch_ref = yaw_ref = math.nan
+            ude = (math.nan, math.nan, math.nan)
+            if autonomous and not self._done:
+                out = c.position.step(ref, est)
+                roll_ref = out.roll_ref_rad + (
+                    self.dist.at("roll_ref", mt) if self.dist.has("roll_ref") else 0.0
+                )
+                pitch_ref = out.pitch_ref_rad + (
+                    self.dist.at("pitch_ref", mt) if self.dist.has("pitch_ref") else 0.0
+                )
+                yaw_ref = out.yaw_ref_rad
+                self._thrust_n = out.thrust_n
+                ude = (out.ude_x_m_s2, out.ude_y_m_s2, out.ude_z_m_s2)
+                c.estimator.on_thrust(now, out.thrust_n, c.mass_kg)
+                if level_motor:
+                    self._mailbox.value = (now, roll_ref, pitch_ref, yaw_ref, out.thrust_n)
+                else:
+                    await b.send_attitude(
+                        AttitudeThrustCommand(now, roll_ref, pitch_ref, yaw_ref, out.thrust_n)
+                    )
+            self.pos_stats.tick(now, deadline, loop.time() - now)
+            self._log_row(mt, ref, est, truth, roll_ref, pitch_ref, ude, autonomous)
+            if self.status:
+                self._print_status(mt, ref, est)
+            if mt > deadline_total and not self._done:
+                self.outcome.aborted = f"flight exceeded its time limit ({deadline_total:.0f} s)"
+                self.event(mt, "error", self.outcome.aborted)
+                self._done = True
+        if self.status:
+            sys.stderr.write("\n")
+
+    def _autonomous_allowed(self) -> bool:
+        return self._mode not in ("manual", "emergency", "disarmed")
+
+    def _disturbance_events(self, mt: float) -> None:
+        for d in self.dist.items:
+            on = d.active(mt)
+            if on != self._dist_state[d.name]:
+                self._dist_state[d.name] = on
+                self.event(
+                    mt,
+                    "disturbance_on" if on else "disturbance_off",
+                    f"{d.name} point={d.point} kind={d.kind}",
+                )
+
+    def _log_row(
+        self,
+        mt: float,
+        ref: Reference,
+        est: StateEstimate,
+        truth: Any,
+        roll_ref: float,
+        pitch_ref: float,
+        ude: tuple[float, float, float],
+        autonomous: bool,
+    ) -> None:
+        tau = self._last_tau if autonomous else (math.nan, math.nan, math.nan)
+        aude = self._last_att_ude if autonomous else (math.nan, math.nan, math.nan)
+        row: dict[str, Any] = {
+            "t_s": mt,
+            "mode": self._mode,
+            "x_ref_m": ref.x_m,
+            "y_ref_m": ref.y_m,
+            "z_ref_m": ref.z_m,
+            "yaw_ref_rad": ref.yaw_rad,
+            "x_m": est.x_m,
+            "y_m": est.y_m,
+            "z_m": est.z_m,
+            "vx_m_s": est.vx_m_s,
+            "vy_m_s": est.vy_m_s,
+            "vz_m_s": est.vz_m_s,
+            "roll_rad": est.roll_rad,
+            "pitch_rad": est.pitch_rad,
+            "yaw_rad": est.yaw_rad,
+            "roll_ref_rad": roll_ref,
+            "pitch_ref_rad": pitch_ref,
+            "thrust_n": self._thrust_n if autonomous else math.nan,
+            "tau_roll_nm": tau[0],
+            "tau_pitch_nm": tau[1],
+            "tau_yaw_nm": tau[2],
+            "ude_x_m_s2": ude[0],
+            "ude_y_m_s2": ude[1],
+            "ude_z_m_s2": ude[2],
+            "ude_roll_rad_s2": aude[0],
+            "ude_pitch_rad_s2": aude[1],
+            "ude_yaw_rad_s2": aude[2],
+            "flow_quality": est.flow_quality,
+            "range_m": est.range_m,
+            "vx_ref_m_s": ref.vx_m_s,
+            "vy_ref_m_s": ref.vy_m_s,
+            "vz_ref_m_s": ref.vz_m_s,
+            "ax_ref_m_s2": ref.ax_m_s2,
+            "ay_ref_m_s2": ref.ay_m_s2,
+            "az_ref_m_s2": ref.az_m_s2,
+            "phase": self._phase,
+            "est_healthy": 1 if est.healthy else 0,
+            "rate_x_rad_s": est.rate_x_rad_s,
+            "rate_y_rad_s": est.rate_y_rad_s,
+            "rate_z_rad_s": est.rate_z_rad_s,
+        }
+        d = self.dist
+        row["dist_roll_ref_rad"] = d.at("roll_ref", mt)
+        row["dist_pitch_ref_rad"] = d.at("pitch_ref", mt)
+        row["dist_tau_roll_nm"] = d.at("tau_roll", mt)
+        row["dist_tau_pitch_nm"] = d.at("tau_pitch", mt)
+        row["dist_tau_yaw_nm"] = d.at("tau_yaw", mt)
+        bat = self.backend.battery.get()
+        row["battery_v"] = bat.voltage_v if bat else math.nan
+        row["att_loop_hz"] = self.att_stats.rate_hz()
+        row["pos_loop_hz"] = self.pos_stats.rate_hz()
+        if truth is not None:
+            row["x_true_m"], row["y_true_m"], row["z_true_m"] = truth.pos_ned_m
+            row["vx_true_m_s"], row["vy_true_m_s"], row["vz_true_m_s"] = truth.vel_ned_m_s
+            row["roll_true_rad"] = truth.roll_rad
+            row["pitch_true_rad"] = truth.pitch_rad
+            row["yaw_true_rad"] = truth.yaw_rad
+        self.logw.write_mapping(row)
+        self.logw.maybe_flush(time.monotonic())
+
+    def _print_status(self, mt: float, ref: Reference, est: StateEstimate) -> None:
+        wall = time.monotonic()
+        if wall - self._last_status_wall < STATUS_PERIOD_S:
+            return
+        self._last_status_wall = wall
+        ex = ref.x_m - est.x_m
+        ey = ref.y_m - est.y_m
+        ez = ref.z_m - est.z_m
+        sys.stderr.write(
+            f"\r t={mt:6.1f}s {self._mode:<9} pos=({est.x_m:+.2f},{est.y_m:+.2f},{est.z_m:+.2f}) m "
+            f"err={math.sqrt(ex * ex + ey * ey + ez * ez):.3f} m att={self.att_stats.rate_hz():4.0f}Hz "
+            f"pos={self.pos_stats.rate_hz():4.0f}Hz q={est.flow_quality:3d}  "
+        )
+        sys.stderr.flush()

@@ -1,0 +1,60 @@
+"""Backends chosen by URI (cflib / MAVSDK style).
+
+- ``sim``                  in-process simulator, stack's UDE attitude loop + mixer (motor level)
+- ``sim:attitude``         in-process simulator with its PX4-like attitude loop (attitude level)
+- ``px4:<mavsdk url>``     PX4 offboard through MAVSDK, e.g. ``px4:udpin://0.0.0.0:14540``
+- ``asctec:<port>[?mode=ll|hl&baud=N]``  AscTec serial, e.g. ``asctec:/dev/ttyUSB0``
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from urllib.parse import parse_qs
+
+from flightstack.core.errors import ConfigError
+
+BACKEND_KINDS = ("sim", "px4", "asctec")
+
+
+@dataclass(frozen=True, slots=True)
+class BackendUri:
+    kind: str
+    target: str
+    options: dict[str, str]
+
+    @property
+    def is_sim(self) -> bool:
+        return self.kind == "sim"
+
+
+def parse_backend_uri(uri: str) -> BackendUri:
+    """Parse a backend name; ConfigError (one line) on anything unknown."""
+    uri = uri.strip()
+    if not uri:
+        raise ConfigError("empty backend name", where="--backend")
+    kind, _, rest = uri.partition(":")
+    if kind not in BACKEND_KINDS:
+        raise ConfigError(
+            f"unknown backend {uri!r}; use sim, sim:attitude, px4:<url> (e.g. px4:udpin://0.0.0.0:14540) "
+            "or asctec:<serial port>",
+            where="--backend",
+        )
+    target, _, query = rest.partition("?")
+    opts = {k: v[-1] for k, v in parse_qs(query).items()} if query else {}
+    if kind == "sim":
+        if target not in ("", "motor", "attitude"):
+            raise ConfigError(f"sim backend level must be 'motor' or 'attitude', not {target!r}", "--backend")
+    elif kind == "px4":
+        if "://" not in target:
+            raise ConfigError(
+                f"px4 backend needs a MAVSDK url like udpin://0.0.0.0:14540, got {target!r}", "--backend"
+            )
+    elif kind == "asctec":
+        if not target:
+            raise ConfigError("asctec backend needs a serial port, e.g. asctec:/dev/ttyUSB0", "--backend")
+        mode = opts.get("mode", "ll")
+        if mode not in ("ll", "hl"):
+            raise ConfigError(f"asctec mode must be ll or hl, not {mode!r}", "--backend")
+        if "baud" in opts and not opts["baud"].isdigit():
+            raise ConfigError(f"asctec baud must be an integer, not {opts['baud']!r}", "--backend")
+    return BackendUri(kind, target, opts)

@@ -1,0 +1,342 @@
+"""The in-process simulator as a :class:`~flightstack.core.backend.VehicleBackend`.
+
+Two command levels, like the two kinds of real vehicle:
+- ``CommandLevel.MOTOR``: the stack's UDE attitude loop and mixer send rotor speeds (the
+  AscTec-with-custom-firmware / paper setup);
+- ``CommandLevel.ATTITUDE``: roll/pitch/yaw + thrust into the simulator's PX4-like attitude
+  controller, so the PX4 path can be rehearsed in-process.
+
+Time: in lockstep mode the backend registers an advance hook on the
+:class:`~flightstack.runtime.clock.LockstepClock`, so the plant is stepped exactly up to each
+instant the loop's clock jumps to, before any task wakes. In real-time mode ``run()`` steps the
+plant to the monotonic clock every millisecond-ish and the attitude thread's commands are
+handed over under a lock.
+
+The scripted safety pilot and injected faults (mission ``pilot:`` and ``faults:``) live here:
+the pilot publishes ``RcSample``s and, once control is released to it, flies the vehicle
+through the simulator's attitude controller from its sticks.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from flightstack.core.bus import Latest
+from flightstack.core.errors import CommandRejected, LinkLost
+from flightstack.core.types import (
+    AttitudeThrustCommand,
+    BatterySample,
+    CommandLevel,
+    FlowSample,
+    ImuSample,
+    LinkStatus,
+    MotorCommand,
+    RangeSample,
+    RcSample,
+    TruthSample,
+)
+from sim_backend.config import SimConfig
+from sim_backend.sim import Simulation
+
+G_M_S2 = 9.80665
+PILOT_MAX_TILT_RAD = math.radians(20.0)  # full stick deflection, like a typical attitude-mode RC setup
+PILOT_MAX_YAW_RATE_RAD_S = math.radians(90.0)
+RC_RATE_HZ = 50.0  # RC receivers report at ~50 Hz
+LINK_RATE_HZ = 10.0
+FAULT_NAMES = ("flow_loss", "sonar_loss", "imu_loss", "link_loss", "loop_freeze", "rc_loss")
+
+
+@dataclass(frozen=True, slots=True)
+class PilotAction:
+    """A scripted pilot action at mission time ``t_s``: take_over | sticks | release."""
+
+    t_s: float
+    action: str
+    roll_norm: float = 0.0
+    pitch_norm: float = 0.0
+    yaw_norm: float = 0.0
+    throttle_norm: float = 0.5
+
+
+@dataclass(frozen=True, slots=True)
+class FaultWindow:
+    name: str
+    start_s: float
+    end_s: float
+
+
+class SimBackend:
+    """Simulator backend. ``realtime=False`` requires a :class:`LockstepEventLoop`."""
+
+    name = "sim"
+
+    def __init__(
+        self,
+        config: SimConfig,
+        *,
+        seed: int = 0,
+        command_level: CommandLevel = CommandLevel.MOTOR,
+        realtime: bool = False,
+    ) -> None:
+        self.config = config
+        self.seed = seed
+        self.command_level = command_level
+        self.realtime = realtime
+        self.sim = Simulation(config, np.random.default_rng(seed))
+        self.imu: Latest[ImuSample] = Latest()
+        self.flow: Latest[FlowSample] = Latest()
+        self.range: Latest[RangeSample] = Latest()
+        self.rc: Latest[RcSample] = Latest()
+        self.battery: Latest[BatterySample] = Latest()
+        self.link: Latest[LinkStatus] = Latest()
+        self._lock = threading.Lock()
+        self._armed = False
+        self._released = False  # control handed to the (scripted) pilot
+        self._connected = False
+        self._closed = False
+        self._pilot: tuple[PilotAction, ...] = ()
+        self._faults: tuple[FaultWindow, ...] = ()
+        self._mission_t0_s: float | None = None
+        self._pilot_idx = 0
+        self._stick = PilotAction(0.0, "release")
+        self._override = False
+        self._active_faults: set[str] = set()
+        self._next_rc_s = 0.0
+        self._next_link_s = 0.0
+        self._counts = {"imu": 0, "flow": 0, "range": 0, "battery": 0, "rc": 0, "motor_cmd": 0, "att_cmd": 0}
+        self._t_start_s = 0.0
+        self._hover_thrust_n = config.vehicle.mass_kg * G_M_S2
+
+    # ------------------------------------------------------------------ scripting
+    def load_script(self, pilot: tuple[PilotAction, ...] = (), faults: tuple[FaultWindow, ...] = ()) -> None:
+        for f in faults:
+            if f.name not in FAULT_NAMES:
+                raise ValueError(f"unknown fault {f.name!r}")
+        self._pilot = tuple(sorted(pilot, key=lambda a: a.t_s))
+        self._faults = tuple(faults)
+
+    def start_mission_clock(self, t0_s: float) -> None:
+        """Scripts use mission time; the runtime tells us when mission time 0 is."""
+        self._mission_t0_s = t0_s
+
+    def fault_active(self, name: str) -> bool:
+        return name in self._active_faults
+
+    # ------------------------------------------------------------------ lifecycle
+    async def connect(self) -> None:
+        loop = asyncio.get_running_loop()
+        clock = getattr(loop, "lockstep_clock", None)
+        if not self.realtime:
+            if clock is None:
+                raise RuntimeError("lockstep simulation needs a LockstepEventLoop")
+            clock.add_advance_hook(self._advance_hook)
+            self._t_start_s = clock.now_s
+        else:
+            self._t_start_s = loop.time()
+        self._connected = True
+        self._publish(self._t_start_s)
+
+    def _sim_time(self, flight_t_s: float) -> float:
+        return flight_t_s - self._t_start_s
+
+    def _flight_time(self, sim_t_s: float) -> float:
+        return sim_t_s + self._t_start_s
+
+    async def run(self) -> None:
+        """Lockstep: nothing to do (the clock hook steps the plant); real time: pace the plant."""
+        if not self.realtime:
+            await asyncio.Event().wait()  # lives until cancelled with the flight
+            return
+        loop = asyncio.get_running_loop()
+        while not self._closed:
+            now = loop.time()
+            with self._lock:
+                self._step_to(now)
+            await asyncio.sleep(0.001)
+
+    def _advance_hook(self, flight_t_s: float) -> None:
+        self._step_to(flight_t_s)
+
+    def _step_to(self, flight_t_s: float) -> None:
+        self._update_scripts(flight_t_s)
+        self.sim.advance_to(self._sim_time(flight_t_s))
+        self._publish(flight_t_s)
+
+    def _update_scripts(self, flight_t_s: float) -> None:
+        t0 = self._mission_t0_s
+        if t0 is None:
+            return
+        mt = flight_t_s - t0
+        while self._pilot_idx < len(self._pilot) and self._pilot[self._pilot_idx].t_s <= mt:
+            act = self._pilot[self._pilot_idx]
+            self._pilot_idx += 1
+            if act.action == "take_over":
+                self._override = True
+            elif act.action == "release":
+                self._override = False
+                self._stick = PilotAction(act.t_s, "release")
+            elif act.action == "sticks":
+                self._stick = act
+        active = {f.name for f in self._faults if f.start_s <= mt < f.end_s}
+        if active != self._active_faults:
+            for name in ("flow_loss", "sonar_loss", "imu_loss"):
+                if (name in active) != (name in self._active_faults):
+                    self.sim.set_fault(name, name in active)
+            self._active_faults = active
+        if self._released:
+            self._fly_pilot()
+
+    def _fly_pilot(self) -> None:
+        s = self._stick
+        truth = self.sim.truth()
+        thrust = (
+            self._hover_thrust_n * (0.5 + s.throttle_norm) if s.action == "sticks" else self._hover_thrust_n
+        )
+        self.sim.command_attitude(
+            s.roll_norm * PILOT_MAX_TILT_RAD,
+            s.pitch_norm * PILOT_MAX_TILT_RAD,
+            truth.yaw_rad,
+            thrust,
+            s.yaw_norm * PILOT_MAX_YAW_RATE_RAD_S,
+        )
+
+    def _publish(self, flight_t_s: float) -> None:
+        batch = self.sim.take_samples()
+        off = self._t_start_s
+        if batch.imu:
+            s = batch.imu[-1]
+            self.imu.publish(_shift_imu(s, off))
+            self._counts["imu"] += len(batch.imu)
+        if batch.flow:
+            for f in batch.flow:
+                self.flow.publish(_shift(f, off))
+            self._counts["flow"] += len(batch.flow)
+        if batch.range:
+            for r in batch.range:
+                self.range.publish(_shift(r, off))
+            self._counts["range"] += len(batch.range)
+        if batch.battery:
+            self.battery.publish(_shift(batch.battery[-1], off))
+            self._counts["battery"] += len(batch.battery)
+        if flight_t_s >= self._next_rc_s:
+            self._next_rc_s = flight_t_s + 1.0 / RC_RATE_HZ
+            s = self._stick
+            self.rc.publish(
+                RcSample(
+                    timestamp_s=flight_t_s,
+                    roll_norm=s.roll_norm,
+                    pitch_norm=s.pitch_norm,
+                    yaw_norm=s.yaw_norm,
+                    throttle_norm=s.throttle_norm,
+                    override=self._override,
+                    present="rc_loss" not in self._active_faults,
+                )
+            )
+            self._counts["rc"] += 1
+        if flight_t_s >= self._next_link_s or self._link_changed():
+            self._next_link_s = flight_t_s + 1.0 / LINK_RATE_HZ
+            connected = "link_loss" not in self._active_faults
+            self.link.publish(
+                LinkStatus(
+                    timestamp_s=flight_t_s,
+                    connected=connected,
+                    armed=self._armed,
+                    autonomy_accepted=connected and not self._override and not self._released,
+                    vehicle_mode=("MANUAL" if self._released else "EXTERNAL") if self._armed else "DISARMED",
+                )
+            )
+
+    def _link_changed(self) -> bool:
+        last = self.link.get()
+        if last is None:
+            return True
+        connected = "link_loss" not in self._active_faults
+        return last.connected != connected or last.autonomy_accepted != (
+            connected and not self._override and not self._released
+        )
+
+    async def arm(self) -> None:
+        if self._closed or not self._connected:
+            raise CommandRejected("arm", "NOT_CONNECTED")
+        with self._lock:
+            self.sim.set_armed(True)
+            self._armed = True
+            self._released = False
+        self._publish_link_now()
+
+    async def disarm(self) -> None:
+        with self._lock:
+            self.sim.set_armed(False)
+            self._armed = False
+        self._publish_link_now()
+
+    def _publish_link_now(self) -> None:
+        self._next_link_s = -math.inf
+
+    async def send_motors(self, cmd: MotorCommand) -> None:
+        self.send_motors_nowait(cmd)
+
+    def send_motors_nowait(self, cmd: MotorCommand) -> None:
+        """Thread-safe (the real-time attitude thread calls this)."""
+        if "link_loss" in self._active_faults:
+            raise LinkLost("simulated link lost")
+        if self._released:
+            return  # the pilot has the vehicle: autonomous commands are ignored, as on hardware
+        with self._lock:
+            self.sim.command_motors(cmd.rotor_speed_rad_s)
+        self._counts["motor_cmd"] += 1
+
+    async def send_attitude(self, cmd: AttitudeThrustCommand) -> None:
+        if "link_loss" in self._active_faults:
+            raise LinkLost("simulated link lost")
+        if self._released:
+            return
+        with self._lock:
+            self.sim.command_attitude(
+                cmd.roll_rad, cmd.pitch_rad, cmd.yaw_rad, cmd.thrust_n, cmd.yaw_rate_rad_s
+            )
+        self._counts["att_cmd"] += 1
+
+    async def release_control(self) -> None:
+        """Hand the vehicle to the pilot: sticks fly it through the sim's attitude controller."""
+        with self._lock:
+            self._released = True
+            self._fly_pilot()
+        self._publish_link_now()
+
+    async def resume_control(self) -> None:
+        """The stack takes the vehicle back (after the safety gate)."""
+        self._released = False
+        self._publish_link_now()
+
+    async def close(self) -> None:
+        self._closed = True
+
+    def truth(self) -> TruthSample | None:
+        t = self.sim.truth()
+        return _shift(t, self._t_start_s)
+
+    def link_stats(self) -> dict[str, float]:
+        elapsed = max(self.sim.t_s, 1e-9)
+        stats: dict[str, float] = {f"{k}_hz": v / elapsed for k, v in self._counts.items()}
+        stats["errors"] = 0.0
+        stats["dropped_frames"] = 0.0
+        return stats
+
+
+def _shift(sample, offset_s: float):  # type: ignore[no-untyped-def]
+    """Sim samples are stamped in sim time (0 at connect); the runtime uses flight time."""
+    if offset_s == 0.0:
+        return sample
+    from dataclasses import replace
+
+    return replace(sample, timestamp_s=sample.timestamp_s + offset_s)
+
+
+def _shift_imu(sample: ImuSample, offset_s: float) -> ImuSample:
+    return _shift(sample, offset_s)  # type: ignore[no-any-return]
