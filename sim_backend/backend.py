@@ -46,6 +46,9 @@ from sim_backend.sim import Simulation
 G_M_S2 = 9.80665
 PILOT_MAX_TILT_RAD = math.radians(20.0)  # full stick deflection, like a typical attitude-mode RC setup
 PILOT_MAX_YAW_RATE_RAD_S = math.radians(90.0)
+PILOT_MAX_CLIMB_M_S = 0.5  # full throttle stick: climb rate the scripted pilot flies
+PILOT_KP_N_S_PER_M = 3.0  # pilot's "feel" for vertical speed (N per m/s)
+PILOT_KI_N_PER_M = 4.0  # how fast the pilot re-trims the throttle (N per m)
 RC_RATE_HZ = 50.0  # RC receivers report at ~50 Hz
 LINK_RATE_HZ = 10.0
 FAULT_NAMES = ("flow_loss", "sonar_loss", "imu_loss", "link_loss", "loop_freeze", "rc_loss")
@@ -111,6 +114,8 @@ class SimBackend:
         self._counts = {"imu": 0, "flow": 0, "range": 0, "battery": 0, "rc": 0, "motor_cmd": 0, "att_cmd": 0}
         self._t_start_s = 0.0
         self._hover_thrust_n = config.vehicle.mass_kg * G_M_S2
+        self._pilot_trim_n = self._hover_thrust_n
+        self._pilot_t_s = 0.0
 
     # ------------------------------------------------------------------ scripting
     def load_script(self, pilot: tuple[PilotAction, ...] = (), faults: tuple[FaultWindow, ...] = ()) -> None:
@@ -150,7 +155,16 @@ class SimBackend:
     async def run(self) -> None:
         """Lockstep: nothing to do (the clock hook steps the plant); real time: pace the plant."""
         if not self.realtime:
-            await asyncio.Event().wait()  # lives until cancelled with the flight
+            # Lockstep time jumps straight to the next timer: wake at the IMU rate so samples
+            # are published (and the estimator runs) at sensor rate even when no fast loop runs.
+            loop = asyncio.get_running_loop()
+            period = 1.0 / self.config.sensors.imu_rate_hz
+            k = 0
+            t0 = loop.time()
+            while not self._closed:
+                k += 1
+                delay = t0 + k * period - loop.time()
+                await asyncio.sleep(delay if delay > 0 else 0)
             return
         loop = asyncio.get_running_loop()
         while not self._closed:
@@ -192,11 +206,19 @@ class SimBackend:
             self._fly_pilot()
 
     def _fly_pilot(self) -> None:
+        """The scripted pilot flies attitude mode and, like a person, holds height by feel:
+        throttle = trim + a PI on vertical speed (the trim is learned, as a pilot re-trims for a
+        heavier plant or a sagging battery); stick throttle above/below centre climbs/sinks."""
         s = self._stick
         truth = self.sim.truth()
-        thrust = (
-            self._hover_thrust_n * (0.5 + s.throttle_norm) if s.action == "sticks" else self._hover_thrust_n
-        )
+        t = self.sim.t_s
+        dt = min(max(t - self._pilot_t_s, 0.0), 0.05)
+        self._pilot_t_s = t
+        vz = truth.vel_ned_m_s[2]
+        climb_cmd_m_s = -(s.throttle_norm - 0.5) * PILOT_MAX_CLIMB_M_S if s.action == "sticks" else 0.0
+        err = vz - climb_cmd_m_s  # NED: positive = sinking faster than wanted -> more thrust
+        self._pilot_trim_n += PILOT_KI_N_PER_M * err * dt
+        thrust = self._pilot_trim_n + PILOT_KP_N_S_PER_M * err
         self.sim.command_attitude(
             s.roll_norm * PILOT_MAX_TILT_RAD,
             s.pitch_norm * PILOT_MAX_TILT_RAD,
@@ -305,6 +327,10 @@ class SimBackend:
     async def release_control(self) -> None:
         """Hand the vehicle to the pilot: sticks fly it through the sim's attitude controller."""
         with self._lock:
+            if not self._released:
+                self._pilot_t_s = self.sim.t_s
+                thrust_now = self.sim.total_thrust_n
+                self._pilot_trim_n = thrust_now if thrust_now > 0 else self._hover_thrust_n
             self._released = True
             self._fly_pilot()
         self._publish_link_now()

@@ -53,7 +53,8 @@ G_M_S2 = 9.80665
 ATTITUDE_RATE_HZ = 500.0
 POSITION_RATE_HZ = 100.0
 WATCHDOG_RATE_HZ = 50.0
-PREARM_WAIT_S = 3.0  # how long we wait for fresh sensors before refusing to arm
+PREARM_WAIT_S = 3.0
+ARM_CONFIRM_TIMEOUT_S = 3.0  # the vehicle must report armed within this  # how long we wait for fresh sensors before refusing to arm
 SAFE_STOP_TIMEOUT_S = 2.0  # bound on the safe path's backend calls
 MAX_FLIGHT_MARGIN_S = 120.0  # a mission that overruns its nominal duration by this is aborted
 STATUS_PERIOD_S = 0.5
@@ -275,6 +276,18 @@ class Flight:
                 raise PreArmCheckFailed(failures[0])
         self.event(0.0, "prearm", "ok")
         await b.arm()
+        # arming is confirmed from the vehicle's own status (heartbeat / LL status), not the ACK
+        try:
+            async with asyncio.timeout(ARM_CONFIRM_TIMEOUT_S):
+                while True:
+                    link = b.link.get()
+                    if link is not None and link.armed:
+                        break
+                    await b.link.wait_newer(b.link.seq)
+        except TimeoutError:
+            self.outcome.refused = "vehicle did not report armed"
+            self.event(0.0, "prearm", "refused: vehicle did not report armed")
+            raise PreArmCheckFailed("arm_confirm", "vehicle did not report armed") from None
         now = self.now()
         self._t0_s = now
         if hasattr(b, "start_mission_clock"):
@@ -282,6 +295,7 @@ class Flight:
         c.estimator.reset_xy(now)
         c.estimator.set_on_ground(now, False)
         self._apply_decision(0.0, c.supervisor_handle(0.0, "ARM"))
+        self._apply_decision(0.0, c.supervisor_update(self._supervisor_inputs(now, c.estimator.estimate(now))))
         self._apply_decision(0.0, c.supervisor_handle(0.0, "TAKEOFF_START"))
         self._dist_state = {d.name: False for d in self.dist.items}
         self._engage(c.estimator.estimate(now))

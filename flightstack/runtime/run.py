@@ -247,4 +247,5 @@ def evaluate_log(spec: Any, log_path: str) -> tuple[dict[str, Any] | None, list[
         summaries[w] = summary(data, w)
     main_summary = summaries.get(None) or summary(data, None)
     summaries[None] = main_summary
-    return main_summary, evaluate(spec.expect, summaries, list(data.events))
+    events = [(e.t_s, e.event, e.detail) for e in data.events]
+    return main_summary, evaluate(spec.expect, summaries, events)

@@ -1,0 +1,478 @@
+"""PX4FLOW over MAVLink (USB, serial or UDP via pymavlink): sans-I/O conversion and decoding, and an
+asyncio source publishing FlowSample / RangeSample.
+
+Units (protocols.md B.3, MAVLink ``common.xml``):
+
+- OPTICAL_FLOW_RAD (106): ``integration_time_us`` us -> s; ``integrated_x/y`` and
+  ``integrated_x/y/zgyro`` rad, kept in MAVLink's axes, which are the FlowSample's (x: rotation
+  about x, so vehicle motion along +y gives -x flow; y: motion along +x gives +y flow);
+  ``distance`` m, negative = unknown; ``time_delta_distance_us`` us since the distance was
+  sampled.
+- OPTICAL_FLOW (100, legacy): ``flow_comp_m_x/y`` m/s, the camera's gyro-compensated sensor-frame
+  velocity (PX4-Flow ``main.c``: ``velocity = -pixel_flow / focal_px / dt * distance``; its x is
+  the ``integrated_y`` rate times distance), ``ground_distance`` m. Mapped to a FlowSample as the
+  angles the camera would have integrated: ``integrated_x = -v_y / d * dt``,
+  ``integrated_y = v_x / d * dt``, gyro integrals 0 (already compensated), over ``dt`` = the time
+  between consecutive messages' ``time_usec`` (BFLOW_RATE 10 Hz when unknown). Without a known
+  distance no angle can be formed and the message is dropped (counted). When OPTICAL_FLOW_RAD is
+  on the link (PX4-Flow sends both) the legacy message is ignored.
+- DISTANCE_SENSOR (132): ``current/min/max_distance`` cm -> m; only downward-facing
+  (MAV_SENSOR_ROTATION_PITCH_270) sensors are used. Until a DISTANCE_SENSOR is seen, the distance
+  inside OPTICAL_FLOW_RAD is published as the range (sampled ``time_delta_distance_us`` earlier;
+  the same sonar reading repeated in the next flow message is not published twice).
+
+Sample times: MAVLink ``time_usec`` is the camera's boot clock, so samples are stamped with the
+flight clock at arrival minus a configured latency. A FlowSample's time is the end of its
+integration interval (the camera sends the message when the interval closes).
+
+Malformed input (bad CRC, garbage between frames, truncated frames) is dropped and counted by the
+decoder, never raised.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+import struct
+from collections.abc import Callable
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from flightstack.core.bus import Latest
+from flightstack.core.errors import BackendUnreachable
+from flightstack.core.types import FlowSample, RangeSample
+
+MAV_SENSOR_ROTATION_PITCH_270 = 25  # "downward facing" (MAVLink MAV_SENSOR_ORIENTATION)
+# PX4-Flow's default MAVLink output rate BFLOW_RATE is 10 Hz (settings.c): the legacy message's
+# integration interval when consecutive time_usec do not give one.
+LEGACY_DEFAULT_INTERVAL_S = 0.1
+_LEGACY_MAX_INTERVAL_S = 1.0
+# PX4's PX4FLOW driver limits (PX4FLOW_MIN/MAX_DISTANCE), for ranges taken from flow messages.
+RANGE_MIN_M = 0.3
+RANGE_MAX_M = 5.0
+# Two flow messages carrying the same sonar reading map to times this close.
+_SAME_SONAR_READING_S = 0.005
+_READ_CHUNK = 4096
+# Bounded drain per readiness callback so one chatty link cannot starve the event loop.
+_MAX_READS_PER_WAKEUP = 64
+# MAVLink framing (mavlink.io/en/guide/serialization.html): start byte, then header + payload + CRC
+_MAGIC_V1 = 0xFE
+_MAGIC_V2 = 0xFD
+_V1_OVERHEAD = 6 + 2
+_V2_OVERHEAD = 10 + 2
+_V2_SIGNATURE_LEN = 13
+_V2_IFLAG_SIGNED = 0x01
+MAV_TYPE_ONBOARD_CONTROLLER = 18
+MAV_AUTOPILOT_INVALID = 8
+MAV_COMP_ID_ONBOARD_COMPUTER = 191
+
+
+def _rotate(x: float, y: float, yaw_rad: float) -> tuple[float, float]:
+    if yaw_rad == 0.0:
+        return x, y
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return c * x - s * y, s * x + c * y
+
+
+def flow_from_optical_flow_rad(msg: Any, t_s: float, *, rotation_yaw_rad: float = 0.0) -> FlowSample:
+    """FlowSample from an OPTICAL_FLOW_RAD message (pymavlink message object).
+
+    Parameters
+    ----------
+    msg : MAVLink_optical_flow_rad_message
+        Decoded message.
+    t_s : float
+        Flight-clock time at the end of the integration interval (arrival minus latency), s.
+    rotation_yaw_rad : float
+        Sensor-to-body mounting yaw (PX4 SENS_FLOW_ROT), applied to x/y flow and gyro.
+
+    Returns
+    -------
+    FlowSample
+        Values as sent (a NaN stays NaN for the estimator to reject and count);
+        ``distance_m`` < 0 when unknown.
+    """
+    ix, iy = _rotate(float(msg.integrated_x), float(msg.integrated_y), rotation_yaw_rad)
+    gx, gy = _rotate(float(msg.integrated_xgyro), float(msg.integrated_ygyro), rotation_yaw_rad)
+    return FlowSample(
+        timestamp_s=t_s,
+        integration_time_s=int(msg.integration_time_us) * 1e-6,
+        integrated_x_rad=ix,
+        integrated_y_rad=iy,
+        integrated_xgyro_rad=gx,
+        integrated_ygyro_rad=gy,
+        integrated_zgyro_rad=float(msg.integrated_zgyro),
+        distance_m=float(msg.distance),
+        quality=int(msg.quality),
+    )
+
+
+def flow_from_optical_flow(msg: Any, t_s: float, integration_time_s: float, *,
+                           rotation_yaw_rad: float = 0.0) -> FlowSample | None:
+    """FlowSample from a legacy OPTICAL_FLOW message; None when the distance is unknown.
+
+    Parameters
+    ----------
+    msg : MAVLink_optical_flow_message
+        Decoded message.
+    t_s : float
+        Flight-clock time at the end of the averaging interval, s.
+    integration_time_s : float
+        The interval the velocities were averaged over (time between messages), s.
+    rotation_yaw_rad : float
+        Sensor-to-body mounting yaw.
+    """
+    d = float(msg.ground_distance)
+    if not (d > 0.0 and math.isfinite(d)) or not integration_time_s > 0.0:
+        return None
+    vx, vy = _rotate(float(msg.flow_comp_m_x), float(msg.flow_comp_m_y), rotation_yaw_rad)
+    dt = integration_time_s
+    return FlowSample(t_s, dt, -vy / d * dt, vx / d * dt, 0.0, 0.0, 0.0, d, int(msg.quality))
+
+
+def range_from_distance_sensor(msg: Any, t_s: float) -> RangeSample:
+    """RangeSample from DISTANCE_SENSOR (cm -> m).
+
+    Parameters
+    ----------
+    msg : MAVLink_distance_sensor_message
+        Decoded message.
+    t_s : float
+        Flight-clock time the reading was taken (arrival minus latency), s.
+    """
+    return RangeSample(t_s, int(msg.current_distance) / 100.0, int(msg.min_distance) / 100.0,
+                       int(msg.max_distance) / 100.0)
+
+
+def range_from_optical_flow_rad(msg: Any, t_s: float) -> RangeSample:
+    """RangeSample from the distance inside OPTICAL_FLOW_RAD, taken ``time_delta_distance_us`` earlier."""
+    t_taken = t_s - int(msg.time_delta_distance_us) * 1e-6
+    return RangeSample(t_taken, float(msg.distance), RANGE_MIN_M, RANGE_MAX_M)
+
+
+class Px4FlowMavlinkDecoder:
+    """Sans-I/O: bytes in (any split, any garbage), samples out, with counters.
+
+    Parameters
+    ----------
+    rotation_yaw_rad : float
+        Sensor-to-body mounting yaw.
+    sensor_id : int, optional
+        Only flow messages with this ``sensor_id`` (None: any).
+    """
+
+    def __init__(self, *, rotation_yaw_rad: float = 0.0, sensor_id: int | None = None) -> None:
+        self.rotation_yaw_rad = rotation_yaw_rad
+        self.sensor_id = sensor_id
+        self._mav = self._new_parser()
+        self._buf = bytearray()
+        self._seen_rad = False
+        self._seen_distance_sensor = False
+        self._legacy_prev_us: int | None = None
+        self._last_flow_range: tuple[float, float] | None = None
+        self._n = dict.fromkeys(
+            (
+                "bytes", "messages", "bad_data", "bad_bytes", "optical_flow_rad", "optical_flow",
+                "optical_flow_ignored", "optical_flow_no_distance", "distance_sensor",
+                "distance_sensor_not_down", "range_from_flow", "range_duplicates", "other_sensor_id",
+                "other_messages", "nonfinite_values",
+            ),
+            0,
+        )
+
+    @staticmethod
+    def _new_parser() -> Any:
+        return mavlink2.MAVLink(None)  # used only for decode(): CRC check and unpacking
+
+    def feed(self, data: bytes, t_s: float) -> list[FlowSample | RangeSample]:
+        """Parse ``data`` (continuing any frame split across calls) into samples stamped ``t_s``.
+
+        Parameters
+        ----------
+        data : bytes
+            Raw link bytes (MAVLink 1 or 2 frames, any split, any garbage).
+        t_s : float
+            Flight-clock time to stamp the samples completed by these bytes (arrival minus latency), s.
+        """
+        n = self._n
+        n["bytes"] += len(data)
+        out: list[FlowSample | RangeSample] = []
+        for msg in self._frames(data):
+            kind = msg.get_type()
+            n["messages"] += 1
+            if kind == "OPTICAL_FLOW_RAD":
+                self._on_rad(msg, t_s, out)
+            elif kind == "OPTICAL_FLOW":
+                self._on_legacy(msg, t_s, out)
+            elif kind == "DISTANCE_SENSOR":
+                n["distance_sensor"] += 1
+                if int(msg.orientation) != MAV_SENSOR_ROTATION_PITCH_270:
+                    n["distance_sensor_not_down"] += 1
+                    continue
+                self._seen_distance_sensor = True
+                out.append(range_from_distance_sensor(msg, t_s))
+            else:
+                n["other_messages"] += 1
+        return out
+
+    def _frames(self, data: bytes) -> list[Any]:
+        """Framing with byte-wise resynchronisation.
+
+        pymavlink's own robust parser drops a whole claimed frame length on a bad CRC, so a
+        truncated frame swallows the good one behind it. Here a candidate that fails (bad CRC,
+        a length running into the next frame, an ID we cannot check) costs only its start byte:
+        the scan resumes right after it, and the next real frame is found.
+        """
+        n = self._n
+        buf = self._buf
+        buf += data
+        msgs: list[Any] = []
+        i = 0
+        end = len(buf)
+        while i < end:
+            c = buf[i]
+            if c != _MAGIC_V2 and c != _MAGIC_V1:
+                j = i + 1
+                while j < end and buf[j] != _MAGIC_V2 and buf[j] != _MAGIC_V1:
+                    j += 1
+                n["bad_data"] += 1
+                n["bad_bytes"] += j - i
+                i = j
+                continue
+            if c == _MAGIC_V1:
+                if end - i < 2:
+                    break
+                total = _V1_OVERHEAD + buf[i + 1]
+            else:
+                if end - i < 3:
+                    break
+                signed = buf[i + 2] & _V2_IFLAG_SIGNED
+                total = _V2_OVERHEAD + buf[i + 1] + (_V2_SIGNATURE_LEN if signed else 0)
+            if end - i < total:
+                break  # wait for the rest of this frame
+            try:
+                msg = self._mav.decode(bytearray(buf[i:i + total]))
+            except (mavlink2.MAVError, struct.error, ValueError, IndexError, TypeError):
+                msg = None
+            if msg is None or msg.get_type().startswith("UNKNOWN"):
+                n["bad_data"] += 1
+                n["bad_bytes"] += 1
+                i += 1
+                continue
+            msgs.append(msg)
+            i += total
+        del buf[:i]
+        return msgs
+
+    def _wanted(self, msg: Any) -> bool:
+        if self.sensor_id is not None and int(msg.sensor_id) != self.sensor_id:
+            self._n["other_sensor_id"] += 1
+            return False
+        return True
+
+    def _on_rad(self, msg: Any, t_s: float, out: list[FlowSample | RangeSample]) -> None:
+        n = self._n
+        n["optical_flow_rad"] += 1
+        if not self._wanted(msg):
+            return
+        self._seen_rad = True
+        f = flow_from_optical_flow_rad(msg, t_s, rotation_yaw_rad=self.rotation_yaw_rad)
+        if not all(math.isfinite(v) for v in (f.integrated_x_rad, f.integrated_y_rad, f.integrated_xgyro_rad,
+                                              f.integrated_ygyro_rad, f.integrated_zgyro_rad)):
+            n["nonfinite_values"] += 1  # passed on: the estimator rejects and counts it
+        out.append(f)
+        if not self._seen_distance_sensor:
+            r = range_from_optical_flow_rad(msg, t_s)
+            last = self._last_flow_range
+            same = last is not None and abs(r.timestamp_s - last[0]) < _SAME_SONAR_READING_S
+            if same and last is not None and r.distance_m == last[1]:
+                n["range_duplicates"] += 1
+                return
+            self._last_flow_range = (r.timestamp_s, r.distance_m)
+            n["range_from_flow"] += 1
+            out.append(r)
+
+    def _on_legacy(self, msg: Any, t_s: float, out: list[FlowSample | RangeSample]) -> None:
+        n = self._n
+        n["optical_flow"] += 1
+        if not self._wanted(msg):
+            return
+        t_us = int(msg.time_usec)
+        prev = self._legacy_prev_us
+        self._legacy_prev_us = t_us
+        if self._seen_rad:
+            n["optical_flow_ignored"] += 1
+            return
+        dt = LEGACY_DEFAULT_INTERVAL_S
+        if prev is not None and 0 < t_us - prev <= _LEGACY_MAX_INTERVAL_S * 1e6:
+            dt = (t_us - prev) * 1e-6
+        f = flow_from_optical_flow(msg, t_s, dt, rotation_yaw_rad=self.rotation_yaw_rad)
+        if f is None:
+            n["optical_flow_no_distance"] += 1
+            return
+        out.append(f)
+
+    def stats(self) -> dict[str, int]:
+        """Counters: bytes, messages, bad_data, per-message counts and drops."""
+        return dict(self._n)
+
+
+class Px4FlowMavlinkSource:
+    """PX4FLOW on a pymavlink link, read without blocking the event loop, published to ``Latest``.
+
+    Parameters
+    ----------
+    url : str
+        pymavlink connection string: ``udpin:HOST:PORT``, ``udpout:HOST:PORT``, or a serial
+        device path (``/dev/ttyACM0``; ``/dev/ttyUSB0,921600`` sets the baud rate).
+    clock : callable
+        Flight clock, seconds.
+    latency_s : float
+        Link and processing latency subtracted from the arrival time to stamp samples.
+    baud : int
+        Serial baud rate when the URL gives none (PX4FLOW USART default 115200).
+    rotation_yaw_rad : float
+        Sensor-to-body mounting yaw.
+    heartbeat_period_s : float or None
+        Send a HEARTBEAT this often (a ``udpout`` peer only learns our address from what we
+        send); None: never.
+    reconnect_delay_s : float
+        After an I/O error (serial unplugged), wait this long and reopen.
+
+    Notes
+    -----
+    The link's file descriptor is watched with ``loop.add_reader``: bytes are read only when
+    the kernel has them (non-blocking socket / ``timeout=0`` serial), so nothing here blocks or
+    polls.
+    """
+
+    def __init__(self, url: str, clock: Callable[[], float], latency_s: float = 0.0, *, baud: int = 115200,
+                 rotation_yaw_rad: float = 0.0, heartbeat_period_s: float | None = 1.0,
+                 reconnect_delay_s: float = 1.0) -> None:
+        self.url = url
+        self._clock = clock
+        self.latency_s = latency_s
+        self.baud = baud
+        self.heartbeat_period_s = heartbeat_period_s
+        self.reconnect_delay_s = reconnect_delay_s
+        self.decoder = Px4FlowMavlinkDecoder(rotation_yaw_rad=rotation_yaw_rad)
+        self.flow: Latest[FlowSample] = Latest()
+        self.range: Latest[RangeSample] = Latest()
+        self._conn: Any = None
+        self._fd: int | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._closed = False
+        self._io_failed = False
+        self._wake = asyncio.Event()  # set on close() and on an I/O failure
+        self._n = dict.fromkeys(("reads", "io_errors", "reconnects", "heartbeats", "flow_published",
+                                 "range_published"), 0)
+
+    async def connect(self) -> None:
+        """Open the link. Raises BackendUnreachable when it cannot be opened."""
+        from pymavlink import mavutil
+
+        try:
+            conn = mavutil.mavlink_connection(self.url, baud=self.baud, source_system=1,
+                                              source_component=MAV_COMP_ID_ONBOARD_COMPUTER)
+        except (OSError, ValueError) as exc:  # serial.SerialException is an OSError
+            raise BackendUnreachable(f"PX4FLOW link {self.url!r}: {exc}") from exc
+        fd = conn.fd if conn.fd is not None else conn.port.fileno()
+        self._conn = conn
+        self._fd = fd
+        self._loop = asyncio.get_running_loop()
+        self._io_failed = False
+        self._loop.add_reader(fd, self._on_readable)
+        self._send_heartbeat()
+
+    async def run(self) -> None:
+        """Serve the link until :meth:`close`: heartbeats, and reopening it after I/O errors."""
+        if self._conn is None:
+            await self.connect()
+        while not self._closed:
+            try:
+                async with asyncio.timeout(self.heartbeat_period_s):
+                    await self._wake.wait()
+            except TimeoutError:
+                pass  # heartbeat time
+            self._wake.clear()
+            if self._closed:
+                break
+            if self._io_failed:
+                self._drop_link()
+                await asyncio.sleep(self.reconnect_delay_s)
+                if self._closed:
+                    break
+                with contextlib.suppress(BackendUnreachable):
+                    await self.connect()
+                    self._n["reconnects"] += 1
+                if self._conn is None:
+                    self._fail()  # still down: try again after the delay
+                continue
+            self._send_heartbeat()
+
+    def close(self) -> None:
+        """Stop :meth:`run` and close the link (idempotent)."""
+        self._closed = True
+        self._wake.set()
+        self._drop_link()
+
+    def stats(self) -> dict[str, int]:
+        """Link counters (reads, io_errors, reconnects, published samples) plus the decoder's."""
+        out = dict(self._n)
+        out.update(self.decoder.stats())
+        return out
+
+    # ------------------------------------------------------------------ internals
+
+    def _fail(self) -> None:
+        self._io_failed = True
+        self._wake.set()
+
+    def _drop_link(self) -> None:
+        if self._fd is not None and self._loop is not None:
+            with contextlib.suppress(ValueError, OSError):
+                self._loop.remove_reader(self._fd)
+        self._fd = None
+        if self._conn is not None:
+            with contextlib.suppress(OSError):
+                self._conn.close()
+        self._conn = None
+
+    def _send_heartbeat(self) -> None:
+        if self.heartbeat_period_s is None or self._conn is None:
+            return
+        try:
+            self._conn.mav.heartbeat_send(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            self._n["heartbeats"] += 1
+        except OSError:
+            self._n["io_errors"] += 1
+
+    def _on_readable(self) -> None:
+        conn = self._conn
+        if conn is None:
+            return
+        for _ in range(_MAX_READS_PER_WAKEUP):
+            try:
+                data = conn.recv(_READ_CHUNK)
+            except OSError:  # includes serial.SerialException (device gone, pty closed)
+                self._n["io_errors"] += 1
+                if self._fd is not None and self._loop is not None:
+                    with contextlib.suppress(ValueError, OSError):
+                        self._loop.remove_reader(self._fd)
+                self._fail()
+                return
+            if not data:
+                return
+            if isinstance(data, str):  # pymavlink's UDP recv returns "" when nothing is waiting
+                data = data.encode("latin-1")
+            self._n["reads"] += 1
+            t = self._clock() - self.latency_s
+            for s in self.decoder.feed(data, t):
+                if isinstance(s, FlowSample):
+                    self.flow.publish(s)
+                    self._n["flow_published"] += 1
+                else:
+                    self.range.publish(s)
+                    self._n["range_published"] += 1

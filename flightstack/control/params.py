@@ -1,0 +1,394 @@
+"""Controller parameters and the nominal vehicle, as frozen validated data (SI, units in names).
+
+Parameter sets (``PARAM_SETS``, ``get_params``):
+
+``paper``
+    Table 2 of the paper converted to SI, read as ``shared/reference/paper-notes.md`` explains.
+
+    - roll, pitch: lambda 1 1/s, k 10 1/s, T 0.016 s, b 0.0067 N m per rad/s^2 (``b = c I``; the
+      Hummingbird's I_xx = I_yy ~ 0.007 kg m^2, so the table is already in N m and rad).
+    - yaw: lambda 1, k 10, T 0.020 s, b 0.020 N m per rad/s^2.
+    - x, y: lambda 1, k 1, T 0.013 s, b 0.1 *degree* of tilt per m/s^2 = 1.745e-3 rad/(m/s^2).
+      The position loop of the paper outputs its tilt reference in degrees; the physical nominal
+      1/g = 0.102 rad/(m/s^2) with the same (lambda, k, T) gives an unstable cascade, the degree
+      reading gives the measured Case III(a) peak (about 0.58 m for 8 deg).
+    - z: lambda 1, k 1, T 0.045 s (Table 2) with **b_z = 0.0675 kg = m/10** (our choice). Table 2's
+      ``b_z = 0.001`` is in AscTec thrust-command units whose scale the paper does not give. Read
+      literally in SI (b_z = m = 0.675 kg) the loop is stiff (PID-equivalent 45/22/24 per kg) and,
+      with the PX4FLOW sonar at about 10 Hz and z_dot from its finite difference, it diverges in
+      the model check. Read as a fraction of full collective (0.001 x 24 N = 0.024 kg) it is stable
+      but barely damped (poles -0.16 +- 1.19j: 14 s to settle within 1 cm after a 0.2 m offset).
+      b_z = m/10 keeps the paper's (lambda, k, T) and places the poles at -0.88 +- 1.61j, -0.66
+      (damping 0.48), about the best-damped loop of that family at a 10 Hz sonar: 1 cm settling
+      in about 5 s, true z RMSE about 3 mm with 5 mm sonar noise (full cascade, nonlinear model,
+      ``tests/unit/control/test_control_cases.py``, which checks all three readings). Like x and
+      y, it sits far below the physical nominal: the paper scales its high-gain UDE terms down.
+    - limits: tilt 30 deg; thrust 1..20 N (full collective about 24 N: the rest is headroom for
+      roll/pitch differential); torque roll/pitch 0.5625 N m (the paper: 0.225 N m is 40 % of the
+      maximum), yaw 0.10 N m (about what the rotors give at hover without changing thrust).
+    - PID gains (used when a loop is switched to ``"pid"``): the PID that the first-order UDE is
+      (eq 46/47), so switching law does not change the nominal behaviour.
+
+``paper_case5``
+    Case V (Sec 5.3.5): x and y UDE with the internal-model filter of eq 49 (k 0.09, lambda 0.7,
+    T 0.0118 s, omega 0.2 pi rad/s, Q 1, b as ``paper``); the PID baseline from Table 5 with the
+    x, y gains converted from degrees of tilt to radians (kp 6.7213, ki 0.5355, kd 8.5790 deg per
+    m, m s, m/s). Table 5's z gains (0.0180, 0.0200, 0.0028) are in the same unscaled AscTec
+    command units as Table 2's b_z and give an unstable loop for any scale below about
+    270 N per unit, so the z PID is the PID form of the ``paper`` z UDE (the paper flew z with a
+    PID in every case, and the first-order UDE is that PID). Everything else as ``paper``.
+    Select the baseline with ``get_params("paper_case5", {"position_law": "pid"})``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from flightstack.core.errors import ConfigError
+
+# Standard gravity [m/s^2]; the runtime uses the same value.
+G_STANDARD_M_S2 = 9.80665
+
+UDE_FILTERS = ("first_order", "internal_model")
+LAWS = ("ude", "pid")
+FEEDFORWARDS = ("paper", "physical")
+REF_DERIVATIVES = ("zero", "filtered")
+AXES = ("roll", "pitch", "yaw", "x", "y", "z")
+
+
+def _positive(name: str, value: float) -> None:
+    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0.0):
+        raise ConfigError(f"must be a finite number > 0, got {value!r}", where=name)
+
+
+def _non_negative(name: str, value: float) -> None:
+    if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0.0):
+        raise ConfigError(f"must be a finite number >= 0, got {value!r}", where=name)
+
+
+def _one_of(name: str, value: str, allowed: tuple[str, ...]) -> None:
+    if value not in allowed:
+        raise ConfigError(f"must be one of {', '.join(allowed)}, got {value!r}", where=name)
+
+
+# ----------------------------------------------------------------------------- vehicle
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class NominalVehicle:
+    """What the controllers and the mixer assume about the vehicle (nominal, not the truth).
+
+    Rotor layout "+" (paper Fig 1): rotor 1 front, 2 right, 3 rear, 4 left; 1 and 3 clockwise.
+    """
+
+    mass_kg: float
+    inertia_xx_kg_m2: float
+    inertia_yy_kg_m2: float
+    inertia_zz_kg_m2: float
+    arm_length_m: float
+    thrust_coeff_n_s2: float  # rotor thrust = thrust_coeff * omega^2 [N per (rad/s)^2]
+    moment_coeff_nm_s2: float  # rotor drag torque = moment_coeff * omega^2 [N m per (rad/s)^2]
+    rotor_speed_min_rad_s: float
+    rotor_speed_max_rad_s: float
+    g: float = G_STANDARD_M_S2  # [m/s^2]
+
+    def __post_init__(self) -> None:
+        for f in (
+            "mass_kg",
+            "inertia_xx_kg_m2",
+            "inertia_yy_kg_m2",
+            "inertia_zz_kg_m2",
+            "arm_length_m",
+            "thrust_coeff_n_s2",
+            "moment_coeff_nm_s2",
+            "rotor_speed_max_rad_s",
+            "g",
+        ):
+            _positive(f, getattr(self, f))
+        _non_negative("rotor_speed_min_rad_s", self.rotor_speed_min_rad_s)
+        if not self.rotor_speed_min_rad_s < self.rotor_speed_max_rad_s:
+            raise ConfigError("must be below rotor_speed_max_rad_s", where="rotor_speed_min_rad_s")
+
+    @property
+    def max_thrust_n(self) -> float:
+        """Collective thrust with every rotor at its maximum speed [N]."""
+        return 4.0 * self.thrust_coeff_n_s2 * self.rotor_speed_max_rad_s**2
+
+
+# Mass: the paper (675 g with sensors, Sec 5.1.1). Everything else: RotorS hummingbird.xacro
+# (ethz-asl/rotors_simulator cd813b7; shared/reference/hummingbird-params.md section 1):
+# arm 0.17 m, I 0.007/0.007/0.012 kg m^2, motor constant 8.54858e-06 N/(rad/s)^2, moment
+# constant 0.016 m (yaw torque = 0.016 x rotor thrust), rotor speed 0..838 rad/s.
+_ROTORS_KF_N_S2 = 8.54858e-06
+NOMINAL_HUMMINGBIRD = NominalVehicle(
+    mass_kg=0.675,
+    inertia_xx_kg_m2=0.007,
+    inertia_yy_kg_m2=0.007,
+    inertia_zz_kg_m2=0.012,
+    arm_length_m=0.17,
+    thrust_coeff_n_s2=_ROTORS_KF_N_S2,
+    moment_coeff_nm_s2=0.016 * _ROTORS_KF_N_S2,
+    rotor_speed_min_rad_s=0.0,
+    rotor_speed_max_rad_s=838.0,
+)
+
+
+# ----------------------------------------------------------------------------- per-axis laws
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class UdeAxisParams:
+    """One UDE channel (eqs 12, 14, 20; Table 2).
+
+    ``b`` is the input gain ``c/B`` of the channel, in output units per (channel acceleration):
+    N m per rad/s^2 (roll, pitch, yaw), rad of tilt per m/s^2 (x, y), N per m/s^2 = kg (z).
+    ``filter``: ``"first_order"`` (eq 45, G = 1/(T s + 1)) or ``"internal_model"`` (eq 49, with
+    ``omega_rad_s`` the disturbance frequency and ``Q`` the notch quality; T as in eq 49).
+    """
+
+    lambda_per_s: float
+    k_per_s: float
+    T_s: float
+    b: float
+    filter: str = "first_order"
+    omega_rad_s: float = 0.0
+    Q: float = 1.0
+
+    def __post_init__(self) -> None:
+        _positive("lambda_per_s", self.lambda_per_s)
+        _positive("k_per_s", self.k_per_s)
+        _positive("T_s", self.T_s)
+        _positive("b", self.b)
+        _one_of("filter", self.filter, UDE_FILTERS)
+        if self.filter == "internal_model":
+            _positive("omega_rad_s", self.omega_rad_s)
+            _positive("Q", self.Q)
+        else:
+            _non_negative("omega_rad_s", self.omega_rad_s)
+            _positive("Q", self.Q)
+
+    def pid_equivalent(self) -> tuple[float, float, float]:
+        """(kp, ki, kd) of eq 46/47 times b: the PID this channel is with the first-order filter.
+
+        Units: output units per (error unit, error unit x s, error unit / s).
+        """
+        lam, k, t = self.lambda_per_s, self.k_per_s, self.T_s
+        return (
+            self.b * (lam * k + (lam + k) / t),
+            self.b * lam * k / t,
+            self.b * (lam + k + 1.0 / t),
+        )
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class PidAxisParams:
+    """PID channel ``u = kp e + ki int(e) + kd (w r_dot - y_dot)`` (Case V, Table 5).
+
+    Gains in output units (N m, rad of tilt, N) per error unit (rad or m), per error x s, per
+    error / s. ``ref_rate_weight`` 0 is derivative on measurement (the paper's ``-k_D xi_dot``);
+    1 uses the reference rate too. ``tracking_time_s``: anti-windup back-calculation time
+    constant; ``None`` picks ``sqrt(kd/ki)`` (``kp/(2 ki)`` without kd).
+    """
+
+    kp: float
+    ki: float
+    kd: float
+    ref_rate_weight: float = 0.0
+    tracking_time_s: float | None = None
+
+    def __post_init__(self) -> None:
+        _non_negative("kp", self.kp)
+        _non_negative("ki", self.ki)
+        _non_negative("kd", self.kd)
+        if not (isinstance(self.ref_rate_weight, int | float) and 0.0 <= self.ref_rate_weight <= 1.0):
+            raise ConfigError(f"must be in [0, 1], got {self.ref_rate_weight!r}", where="ref_rate_weight")
+        if self.tracking_time_s is not None:
+            _positive("tracking_time_s", self.tracking_time_s)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class AxisParams:
+    """Both laws' parameters for one axis; ``ControlParams`` says which law flies."""
+
+    ude: UdeAxisParams
+    pid: PidAxisParams
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.ude, UdeAxisParams):
+            raise ConfigError("must be a UdeAxisParams", where="ude")
+        if not isinstance(self.pid, PidAxisParams):
+            raise ConfigError("must be a PidAxisParams", where="pid")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ControlParams:
+    """Everything the cascade needs besides the vehicle and the loop rates.
+
+    ``position_law`` / ``attitude_law``: ``"ude"`` or ``"pid"`` for x, y, z / roll, pitch, yaw.
+    ``feedforward``: ``"paper"`` puts the reference acceleration inside the UDE braces (scaled by
+    b, as eq 47 prints); ``"physical"`` adds the tilt ``a_ref / g`` (and thrust ``m (g - a_z,ref)``
+    with tilt compensation) outside the loop instead.
+    ``attitude_ref_derivative``: ``"zero"`` (the position loop gives no analytic derivative of
+    its angle references) or ``"filtered"``, a critically damped second-order state-variable
+    filter of bandwidth ``attitude_ref_filter_rad_s``.
+    """
+
+    roll: AxisParams
+    pitch: AxisParams
+    yaw: AxisParams
+    x: AxisParams
+    y: AxisParams
+    z: AxisParams
+    position_law: str = "ude"
+    attitude_law: str = "ude"
+    feedforward: str = "paper"
+    attitude_ref_derivative: str = "zero"
+    attitude_ref_filter_rad_s: float = 20.0
+    max_tilt_rad: float = math.radians(30.0)
+    thrust_min_n: float = 1.0
+    thrust_max_n: float = 20.0
+    tau_roll_max_nm: float = 0.5625
+    tau_pitch_max_nm: float = 0.5625
+    tau_yaw_max_nm: float = 0.10
+
+    def __post_init__(self) -> None:
+        for a in AXES:
+            if not isinstance(getattr(self, a), AxisParams):
+                raise ConfigError("must be an AxisParams", where=a)
+        _one_of("position_law", self.position_law, LAWS)
+        _one_of("attitude_law", self.attitude_law, LAWS)
+        _one_of("feedforward", self.feedforward, FEEDFORWARDS)
+        _one_of("attitude_ref_derivative", self.attitude_ref_derivative, REF_DERIVATIVES)
+        _positive("attitude_ref_filter_rad_s", self.attitude_ref_filter_rad_s)
+        _positive("max_tilt_rad", self.max_tilt_rad)
+        if not self.max_tilt_rad < math.radians(80.0):
+            raise ConfigError("must be below 80 deg (1.396 rad)", where="max_tilt_rad")
+        _positive("thrust_min_n", self.thrust_min_n)
+        _positive("thrust_max_n", self.thrust_max_n)
+        if not self.thrust_min_n < self.thrust_max_n:
+            raise ConfigError("must be below thrust_max_n", where="thrust_min_n")
+        _positive("tau_roll_max_nm", self.tau_roll_max_nm)
+        _positive("tau_pitch_max_nm", self.tau_pitch_max_nm)
+        _positive("tau_yaw_max_nm", self.tau_yaw_max_nm)
+
+    def axis(self, name: str) -> AxisParams:
+        """The parameters of one axis by name (``roll`` ... ``z``)."""
+        if name not in AXES:
+            raise ConfigError(f"unknown axis {name!r}; one of {', '.join(AXES)}")
+        ax: AxisParams = getattr(self, name)
+        return ax
+
+
+# ----------------------------------------------------------------------------- shipped sets
+
+DEG_TO_RAD = math.pi / 180.0
+
+
+def _axis(ude: UdeAxisParams, pid: PidAxisParams | None = None) -> AxisParams:
+    if pid is None:
+        kp, ki, kd = ude.pid_equivalent()
+        pid = PidAxisParams(kp=kp, ki=ki, kd=kd)
+    return AxisParams(ude=ude, pid=pid)
+
+
+# Table 2, converted (see the module docstring).
+_PAPER_ROLL = UdeAxisParams(lambda_per_s=1.0, k_per_s=10.0, T_s=0.016, b=0.0067)
+_PAPER_YAW = UdeAxisParams(lambda_per_s=1.0, k_per_s=10.0, T_s=0.020, b=0.020)
+_PAPER_XY = UdeAxisParams(lambda_per_s=1.0, k_per_s=1.0, T_s=0.013, b=0.1 * DEG_TO_RAD)
+# Our altitude choice: b_z = m/10 (module docstring, tests/unit/control/test_control_cases.py).
+_PAPER_Z = UdeAxisParams(lambda_per_s=1.0, k_per_s=1.0, T_s=0.045, b=0.1 * NOMINAL_HUMMINGBIRD.mass_kg)
+
+_PAPER = ControlParams(
+    roll=_axis(_PAPER_ROLL),
+    pitch=_axis(_PAPER_ROLL),
+    yaw=_axis(_PAPER_YAW),
+    x=_axis(_PAPER_XY),
+    y=_axis(_PAPER_XY),
+    z=_axis(_PAPER_Z),
+)
+
+# Case V (Sec 5.3.5, eq 49, Table 5).
+_CASE5_XY_UDE = UdeAxisParams(
+    lambda_per_s=0.7,
+    k_per_s=0.09,
+    T_s=0.0118,
+    b=0.1 * DEG_TO_RAD,
+    filter="internal_model",
+    omega_rad_s=0.2 * math.pi,
+    Q=1.0,
+)
+_CASE5_XY_PID = PidAxisParams(kp=6.7213 * DEG_TO_RAD, ki=0.5355 * DEG_TO_RAD, kd=8.5790 * DEG_TO_RAD)
+_PAPER_CASE5 = dataclasses.replace(
+    _PAPER,
+    x=AxisParams(ude=_CASE5_XY_UDE, pid=_CASE5_XY_PID),
+    y=AxisParams(ude=_CASE5_XY_UDE, pid=_CASE5_XY_PID),
+)
+
+PARAM_SETS: dict[str, ControlParams] = {"paper": _PAPER, "paper_case5": _PAPER_CASE5}
+
+
+def _coerce(key: str, old: Any, value: Any) -> Any:
+    if isinstance(old, str):
+        if not isinstance(value, str):
+            raise ConfigError(f"expects a string, got {value!r}", where=key)
+        return value
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"expects a number, got {value!r}", where=key)
+    return float(value)
+
+
+def _replace(obj: Any, key: str, path: list[str], value: Any) -> Any:
+    """``dataclasses.replace`` along ``path``; axis shortcuts ``x.lambda_per_s`` -> ``x.ude...``."""
+    name = path[0]
+    if isinstance(obj, AxisParams) and name not in ("ude", "pid"):
+        owners = [c for c in ("ude", "pid") if name in {f.name for f in dataclasses.fields(getattr(obj, c))}]
+        if not owners:
+            raise ConfigError("unknown parameter", where=key)
+        path = [owners[0], *path]
+        name = owners[0]
+    names = {f.name for f in dataclasses.fields(obj)}
+    if name not in names:
+        raise ConfigError("unknown parameter", where=key)
+    old = getattr(obj, name)
+    if len(path) == 1:
+        if dataclasses.is_dataclass(old):
+            raise ConfigError("names a parameter group, not a value", where=key)
+        new = _coerce(key, old, value) if old is not None else _coerce(key, 0.0, value)
+    else:
+        if not dataclasses.is_dataclass(old):
+            raise ConfigError("unknown parameter", where=key)
+        new = _replace(old, key, path[1:], value)
+    try:
+        return dataclasses.replace(obj, **{name: new})
+    except ConfigError as exc:
+        raise ConfigError(str(exc), where=key) from None
+
+
+def get_params(name: str, overrides: dict[str, Any] | None = None) -> ControlParams:
+    """A shipped parameter set, optionally with some values replaced.
+
+    Parameters
+    ----------
+    name : str
+        ``"paper"`` or ``"paper_case5"``.
+    overrides : dict, optional
+        Keys ``"<axis>.<field>"`` (``"x.lambda_per_s"``, ``"z.kp"``; the law is found from the
+        field name, or say it: ``"x.ude.b"``) or top-level fields (``"max_tilt_rad"``,
+        ``"position_law"``). Values in the field's SI unit; strings for the string fields.
+
+    Raises
+    ------
+    ConfigError
+        Unknown set name, unknown key, wrong value type or a value the field rejects.
+    """
+    if name not in PARAM_SETS:
+        raise ConfigError(f"unknown parameter set {name!r}; one of {', '.join(PARAM_SETS)}")
+    params = PARAM_SETS[name]
+    for key, value in (overrides or {}).items():
+        if not isinstance(key, str) or not key:
+            raise ConfigError(f"parameter keys must be non-empty strings, got {key!r}")
+        params = _replace(params, key, key.split("."), value)
+    return params

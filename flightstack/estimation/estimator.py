@@ -1,0 +1,1064 @@
+"""PX4FLOW position estimator: the paper's pipeline (``paper``) and an IMU-fused Kalman filter (``fused``).
+
+Pure code: every method takes the time (or a sample carrying the time it was taken); nothing
+here reads a clock or does I/O. Called at sensor rate (IMU 100-1000 Hz, flow ~100 Hz, sonar
+~10 Hz) so the per-call work is plain floats and small fixed-size arithmetic.
+
+Conventions (protocols.md B.3, core/types.py FlowSample)
+--------------------------------------------------------
+For body velocity (v_x, v_y) FRD, body rates (w_x, w_y), distance along the optical axis d and
+integration time dt, the camera reports ``integrated_x = (w_x - v_y/d) dt``,
+``integrated_y = (w_y + v_x/d) dt`` and ``integrated_*gyro = w dt`` (+ its gyro bias). So the
+gyro-compensated flow rates give the body velocity
+
+    v_x = +(integrated_y - integrated_ygyro)/dt * d,   v_y = -(integrated_x - integrated_xgyro)/dt * d,
+
+with ``d = h / (cos(roll) cos(pitch))`` for height h over a flat floor (EKF2's
+``range = hagl / R(2,2)`` tilt compensation). The sonar measures along the same axis, so the
+height is ``h = range * cos(roll) cos(pitch)``. NED world: ``z = -h``, the floor at z = 0.
+
+``paper`` mode (paper Sec. 5.1.1)
+---------------------------------
+"Since the PX4FLOW only provides the velocity measurements x_dot, y_dot, the position
+information x, y are estimated by integrating the velocity data. The vertical velocity z_dot is
+estimated through differentiating the ultrasonic sensor measurement z." The body velocity is
+rotated by the heading only (the paper's small-angle pipeline) and integrated per sample; the
+reported velocity is low-passed (the camera's own BFLOW_LP_FIL); z is the tilt-compensated sonar
+height after outlier rejection, z_dot its filtered derivative. Through the sonar's dead zone
+(below 0.3 m at take-off and landing) z is carried by the vertical model
+``z_ddot = g - T cos(roll) cos(pitch) / m`` on the commanded thrust.
+
+``fused`` mode
+--------------
+Three decoupled 3-state Kalman filters, one per NED axis, state (position, velocity,
+accelerometer bias). Prediction: the IMU specific force rotated into NED plus gravity.
+Updates: NED velocity from flow (body velocity above, rotated with the full attitude, its body-z
+component taken from the estimate), sonar height. The flow noise is EKF2's quality-interpolated
+R (``calcOptFlowMeasVar``), innovations are gated (EKF2_OF_GATE 3 SD), and each measurement is
+compared with the state *at the time it was taken* (a short IMU-rate history; corrections applied
+since are carried by a running offset, so the history never has to be rewritten). Decoupling is
+exact for the flow update when the flow noise is the same on both sensor axes (it is: the
+rotation of an isotropic covariance stays isotropic); it drops the small yaw coupling of the
+bias states, which their random walk absorbs. The flow camera's gyro bias is tracked against the
+increments of the vehicle's roll/pitch estimate, which is drift-free, so it stays right even when
+the IMU gyro itself is biased; on the ground the gyro mean is the bias.
+
+Both modes reject and count low-quality, stale and non-finite samples, carry a health flag with
+a reason and 1-sigma confidences, know "on ground" (z = 0) from the runtime, and re-zero x, y
+only on an explicit ``reset_xy``.
+"""
+
+from __future__ import annotations
+
+import math
+
+from flightstack.core.types import FlowSample, ImuSample, RangeSample, StateEstimate
+from flightstack.estimation.params import EstimatorParams
+
+# Health reasons (StateEstimate.reason); "" when healthy.
+REASON_NO_IMU = "no_imu"
+REASON_IMU_STALE = "imu_stale"
+REASON_FLOW_LOST = "flow_lost"
+REASON_FLOW_LOW_QUALITY = "flow_low_quality"
+REASON_RANGE_LOST = "range_lost"
+REASON_NO_HEIGHT = "no_height"
+REASON_DEAD_ZONE_TIMEOUT = "dead_zone_timeout"
+
+# Paper-mode confidence model: how fast the position is assumed to become unknown while flow is
+# missing, and the grace before that starts (one nominal 10 Hz flow period).
+_PAPER_LOST_VEL_STD_M_S = 0.5
+_PAPER_FLOW_GRACE_S = 0.1
+# PX4FLOW triggers its sonar every 100 ms (protocols.md B.2); used only for paper's confidence.
+_SONAR_NOMINAL_PERIOD_S = 0.1
+# Climb speed, integrated from the vertical acceleration since the estimate touched the floor,
+# that counts as a lift-off (a landing's final deceleration stays well below it).
+_LIFTOFF_SPEED_M_S = 0.15
+# Paper mode's hover-thrust learning: time constant and the plausible band of the ratio.
+_THRUST_SCALE_TAU_S = 10.0
+_THRUST_SCALE_MIN = 0.5
+_THRUST_SCALE_MAX = 2.0
+# ... learnt only near vertical rest (a climb or descent is where the thrust is not m g).
+_THRUST_SCALE_MAX_VZ_M_S = 0.1
+# Descent speed at which reaching the floor counts as a touchdown and latches the contact.
+_TOUCHDOWN_SPEED_M_S = 0.05
+# Two flow samples whose intervals meet within this are contiguous (timestamp rounding).
+_CONTIGUOUS_TOL_S = 0.5e-3
+# A sonar-derivative step longer than this is not differentiated (a gap, not a rate).
+_PAPER_VZ_MAX_GAP_S = 0.5
+# Covariance held while the vehicle sits on the ground (z and velocity known to be zero).
+_GROUND_VAR = 1e-6
+_GROUND_BIAS_VAR_M2_S4 = 0.05**2
+
+_isfinite = math.isfinite
+_sin = math.sin
+_cos = math.cos
+_sqrt = math.sqrt
+_exp = math.exp
+_TWO_PI = 2.0 * math.pi
+
+# KF state list layout: [p, v, b, Ppp, Ppv, Ppb, Pvv, Pvb, Pbb]
+
+
+def _kf_predict(k: list[float], a: float, h: float, qa: float, qb: float) -> None:
+    """Constant-acceleration step of one axis: p += v h + (a - b) h^2/2, v += (a - b) h.
+
+    ``qa`` is the white-acceleration variance rate ((m/s^2)^2 s), ``qb`` the bias random-walk
+    variance rate; the discrete Q is the exact one for white acceleration noise.
+    """
+    p, v, b, pp, pv, pb, vv, vb, bb = k
+    ae = a - b
+    hh = h * h
+    c = -0.5 * hh
+    k[0] = p + v * h + 0.5 * ae * hh
+    k[1] = v + ae * h
+    r00 = pp + h * pv + c * pb
+    r01 = pv + h * vv + c * vb
+    r02 = pb + h * vb + c * bb
+    r11 = vv - h * vb
+    r12 = vb - h * bb
+    k[3] = r00 + h * r01 + c * r02 + qa * hh * h / 3.0
+    k[4] = r01 - h * r02 + qa * hh * 0.5
+    k[5] = r02
+    k[6] = r11 - h * r12 + qa * h
+    k[7] = r12
+    k[8] = bb + qb * h
+
+
+def _kf_update_v(k: list[float], nu: float, s: float) -> tuple[float, float]:
+    """Velocity measurement (H = [0 1 0]) with innovation ``nu`` and innovation variance ``s``.
+
+    Returns the (position, velocity) corrections applied.
+    """
+    pp, pv, pb, vv, vb, bb = k[3], k[4], k[5], k[6], k[7], k[8]
+    k0 = pv / s
+    k1 = vv / s
+    k2 = vb / s
+    dp = k0 * nu
+    dv = k1 * nu
+    k[0] += dp
+    k[1] += dv
+    k[2] += k2 * nu
+    k[3] = pp - k0 * pv
+    k[4] = pv - k0 * vv
+    k[5] = pb - k0 * vb
+    k[6] = vv - k1 * vv
+    k[7] = vb - k1 * vb
+    k[8] = bb - k2 * vb
+    return dp, dv
+
+
+def _kf_update_p(k: list[float], nu: float, s: float) -> tuple[float, float]:
+    """Position measurement (H = [1 0 0]); returns the (position, velocity) corrections."""
+    pp, pv, pb, vv, vb, bb = k[3], k[4], k[5], k[6], k[7], k[8]
+    k0 = pp / s
+    k1 = pv / s
+    k2 = pb / s
+    dp = k0 * nu
+    dv = k1 * nu
+    k[0] += dp
+    k[1] += dv
+    k[2] += k2 * nu
+    k[3] = pp - k0 * pp
+    k[4] = pv - k0 * pv
+    k[5] = pb - k0 * pb
+    k[6] = vv - k1 * pv
+    k[7] = vb - k1 * pb
+    k[8] = bb - k2 * pb
+    return dp, dv
+
+
+def _wrap_pi(a: float) -> float:
+    if a > math.pi:
+        return a - _TWO_PI
+    if a < -math.pi:
+        return a + _TWO_PI
+    return a
+
+
+class Estimator:
+    """PX4FLOW position estimator; see the module docstring for the two modes.
+
+    Parameters
+    ----------
+    params : EstimatorParams
+        Mode and tuning.
+
+    Notes
+    -----
+    Feed every IMU sample to :meth:`on_imu` and every new flow and range sample to
+    :meth:`on_flow` / :meth:`on_range` (in any interleaving: samples carry the time they were
+    taken and are fused against the state at that time, provided they are at most
+    ``*_stale_s`` older than the newest IMU sample). Tell it :meth:`set_on_ground` (disarmed or
+    landed) and :meth:`reset_xy` at take-off, and in ``paper`` mode the commanded thrust with
+    :meth:`on_thrust`. :meth:`estimate` is cheap and side-effect free.
+    """
+
+    def __init__(self, params: EstimatorParams) -> None:
+        p = params
+        self.params = p
+        self._fused = p.mode == "fused"
+        self._cos_max_tilt = _cos(p.max_tilt_rad)
+        self._flow_gate2 = p.flow_gate_sd * p.flow_gate_sd
+        self._range_gate2 = p.range_gate_sd * p.range_gate_sd
+        self._qa = p.acc_noise_m_s2 * p.acc_noise_m_s2
+        self._qb = p.acc_bias_noise_m_s3 * p.acc_bias_noise_m_s3
+        self._q_span = float(255 - p.min_flow_quality)
+        self._gyro_from_imu = p.flow_gyro_source == "imu"
+        self._bias_ref = p.flow_gyro_bias_ref
+        self._dz_top_m = p.range_min_m + p.dead_zone_margin_m
+        self._w_vel = _TWO_PI * p.paper_vel_lpf_hz
+        self._w_vz = _TWO_PI * p.paper_vz_lpf_hz
+
+        # ---- IMU-rate history: (t, roll, pitch, yaw, wx, wy, vx-cvx, vy-cvy, vz-cvz, z-cz)
+        self._hist: list[tuple[float, ...]] = [(-math.inf,) + (0.0,) * 9] * p.history_len
+        self._hi = 0
+        self._hn = 0
+        # running sums of the corrections applied since start (see module docstring)
+        self._cvx = self._cvy = self._cvz = self._cz = 0.0
+
+        # ---- latest IMU
+        self._t_imu: float | None = None
+        self._roll = self._pitch = self._yaw = 0.0
+        self._wx = self._wy = self._wz = 0.0
+        self._an_prev: tuple[float, float, float] | None = None
+
+        # ---- ground, dead zone
+        self._on_ground = p.initially_on_ground
+        self._dz_active = False
+        self._t_dz_start = 0.0
+        self._floor_contact = False
+        self._floor_vz = 0.0
+
+        # ---- flow bookkeeping
+        self._t_flow_last: float | None = None  # last flow sample processed (ordering)
+        self._t_flow_ok: float | None = None  # last time flow was good or not needed
+        self._flow_reject_quality = False  # why the latest sample was rejected
+        self._flow_quality = 0
+        self._gbx = self._gby = 0.0  # flow-gyro bias estimate, rad/s
+        self._flow_consec_gated = 0
+        self._flow_prev_end: tuple[float, tuple[float, ...]] | None = None
+
+        # ---- range bookkeeping
+        self._t_range_last: float | None = None
+        self._t_range_ok: float | None = None
+        self._range_m = math.nan
+        self._range_consec_out = 0
+        self._range_out_h = 0.0
+
+        # ---- state
+        self._x = self._y = self._z = 0.0  # paper mode position; fused mode uses the KF lists
+        self._vx = self._vy = self._vz = 0.0
+        self._height_known = p.initially_on_ground
+        b0 = p.acc_bias_init_m_s2 * p.acc_bias_init_m_s2
+        self._kx = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, _GROUND_VAR, 0.0, b0]
+        self._ky = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, _GROUND_VAR, 0.0, b0]
+        self._kz = [0.0, 0.0, 0.0, _GROUND_VAR, 0.0, 0.0, _GROUND_VAR, 0.0, b0]
+        if not p.initially_on_ground:
+            # unknown height and velocity until the sensors speak
+            self._kz[3] = 25.0
+            self._kx[6] = self._ky[6] = self._kz[6] = 1.0
+        # paper mode: sonar differentiation and confidence
+        self._h_last = 0.0
+        self._t_h_last: float | None = None
+        self._var_xy = 0.0
+        self._paper_vel_std = 0.0
+        # differentiated sonar noise through the z_dot low-pass, at the sonar's nominal 10 Hz
+        a_vz = 1.0 - _exp(-self._w_vz * _SONAR_NOMINAL_PERIOD_S)
+        self._paper_vz_std = (
+            _sqrt(2.0) * p.range_noise_m / _SONAR_NOMINAL_PERIOD_S * _sqrt(a_vz / (2.0 - a_vz))
+        )
+        # paper mode: thrust for the dead-zone vertical model
+        self._thrust_n = 0.0
+        self._mass_kg = 0.0
+        # effective/commanded thrust ratio, learnt in sonar-covered hover (a hover-thrust estimate)
+        self._thrust_scale = 1.0
+        self._t_thrust: float | None = None
+
+        # ---- counters
+        self._n: dict[str, int] = dict.fromkeys(
+            (
+                "imu_accepted", "flow_accepted", "range_accepted",
+                "rejected_low_quality", "rejected_stale", "rejected_nonfinite",
+                "stale_imu", "stale_flow", "stale_range",
+                "rejected_flow_interval", "rejected_flow_rate", "rejected_tilt", "rejected_no_attitude",
+                "flow_below_min_height", "flow_innovation_rejected", "flow_resets",
+                "range_out_of_range", "range_outliers", "range_resets", "range_dead_zone",
+                "imu_dt_clamped", "history_underrun", "dead_zone_entries", "xy_resets", "thrust_rejected",
+            ),
+            0,
+        )
+
+    # ------------------------------------------------------------------ inputs
+
+    def on_imu(self, s: ImuSample) -> None:
+        """Take one IMU sample (attitude, body rates FRD, specific force FRD, m/s^2).
+
+        Parameters
+        ----------
+        s : ImuSample
+            ``timestamp_s`` on the flight clock; at rest and level ``acc_z_m_s2 = -g``.
+        """
+        n = self._n
+        t = s.timestamp_s
+        roll, pitch, yaw = s.roll_rad, s.pitch_rad, s.yaw_rad
+        fx, fy, fz = s.acc_x_m_s2, s.acc_y_m_s2, s.acc_z_m_s2
+        if not (
+            _isfinite(t) and _isfinite(roll) and _isfinite(pitch) and _isfinite(yaw)
+            and _isfinite(s.rate_x_rad_s) and _isfinite(s.rate_y_rad_s) and _isfinite(s.rate_z_rad_s)
+            and _isfinite(fx) and _isfinite(fy) and _isfinite(fz)
+        ):
+            n["rejected_nonfinite"] += 1
+            return
+        t_prev = self._t_imu
+        if t_prev is not None and t <= t_prev:
+            n["rejected_stale"] += 1
+            n["stale_imu"] += 1
+            return
+        n["imu_accepted"] += 1
+        self._t_imu = t
+        self._roll, self._pitch, self._yaw = roll, pitch, yaw
+        self._wx, self._wy, self._wz = s.rate_x_rad_s, s.rate_y_rad_s, s.rate_z_rad_s
+        dt = 0.0
+        if t_prev is not None:
+            dt = t - t_prev
+            if dt > self.params.imu_dt_max_s:
+                dt = self.params.imu_dt_max_s
+                n["imu_dt_clamped"] += 1
+
+        if self._fused:
+            sr, cr = _sin(roll), _cos(roll)
+            sp, cp = _sin(pitch), _cos(pitch)
+            sy, cy = _sin(yaw), _cos(yaw)
+            an = cp * cy * fx + (sr * sp * cy - cr * sy) * fy + (cr * sp * cy + sr * sy) * fz
+            ae = cp * sy * fx + (sr * sp * sy + cr * cy) * fy + (cr * sp * sy - sr * cy) * fz
+            ad = -sp * fx + sr * cp * fy + cr * cp * fz + self.params.g_m_s2
+            prev = self._an_prev
+            self._an_prev = (an, ae, ad)
+            if dt > 0.0:
+                if prev is not None:
+                    # trapezoid: the step's mean acceleration, not the end point's
+                    an_u, ae_u, ad_u = 0.5 * (an + prev[0]), 0.5 * (ae + prev[1]), 0.5 * (ad + prev[2])
+                else:
+                    an_u, ae_u, ad_u = an, ae, ad
+                if self._on_ground:
+                    self._ground_step(an_u, ae_u, ad_u, dt)
+                else:
+                    qa, qb = self._qa, self._qb
+                    kz = self._kz
+                    _kf_predict(self._kx, an_u, dt, qa, qb)
+                    _kf_predict(self._ky, ae_u, dt, qa, qb)
+                    _kf_predict(kz, ad_u, dt, qa, qb)
+                    if self._floor_contact or kz[0] > 0.0:
+                        kz[0], kz[1] = self._floor(kz[0], kz[1], ad_u - kz[2], dt)
+            kx, ky, kz = self._kx, self._ky, self._kz
+            self._push(t, roll, pitch, yaw, kx[1] - self._cvx, ky[1] - self._cvy, kz[1] - self._cvz,
+                       kz[0] - self._cz)
+        else:
+            if dt > 0.0 and not self._on_ground and self._dz_active:
+                self._paper_dead_zone_step(dt, roll, pitch)
+            self._push(t, roll, pitch, yaw, 0.0, 0.0, 0.0, 0.0)
+
+    def on_flow(self, s: FlowSample) -> None:
+        """Take one PX4FLOW sample (OPTICAL_FLOW_RAD conventions, see module docstring).
+
+        Parameters
+        ----------
+        s : FlowSample
+            ``timestamp_s`` is the end of the integration interval on the flight clock;
+            integrated angles in rad over ``integration_time_s``; quality 0..255.
+        """
+        n = self._n
+        p = self.params
+        t = s.timestamp_s
+        dt = s.integration_time_s
+        ix, iy = s.integrated_x_rad, s.integrated_y_rad
+        gx, gy = s.integrated_xgyro_rad, s.integrated_ygyro_rad
+        q = s.quality
+        if not (
+            _isfinite(t) and _isfinite(dt) and _isfinite(ix) and _isfinite(iy) and _isfinite(gx)
+            and _isfinite(gy) and _isfinite(s.integrated_zgyro_rad) and isinstance(q, int)
+        ):
+            n["rejected_nonfinite"] += 1
+            return
+        t_imu = self._t_imu
+        t_last = self._t_flow_last
+        if (t_last is not None and t <= t_last) or (t_imu is not None and t_imu - t > p.flow_stale_s):
+            n["rejected_stale"] += 1
+            n["stale_flow"] += 1
+            return
+        if t_imu is None:
+            n["rejected_no_attitude"] += 1
+            return
+        self._t_flow_last = t
+        self._flow_quality = q
+        if p.range_from_flow:
+            d_m = s.distance_m
+            if _isfinite(d_m):
+                self.on_range(RangeSample(t, d_m, p.range_min_m, p.range_max_m))
+        # Flow is usable in the air above the height where it can be scaled; it is required (for
+        # health) only above the sonar dead zone: near the floor the lens is out of focus and low
+        # quality is expected, as the below-minimum sonar is (both bounded by dead_zone_max_s).
+        h_now = self._height()
+        needed = not self._on_ground and self._height_known and h_now >= p.flow_min_height_m
+        if not needed or (self._dz_active and h_now < self._dz_top_m
+                          and t - self._t_dz_start <= p.dead_zone_max_s):
+            self._t_flow_ok = t
+        interval_ok = p.flow_min_interval_s <= dt <= p.flow_max_interval_s
+        if interval_ok and not self._gyro_from_imu and self._bias_ref != "none":
+            # the camera's gyro is fine whatever the image quality: track its bias on every sample
+            gx, gy = self._track_gyro_bias(t, dt, gx, gy)
+        if q < p.min_flow_quality:
+            # checked before the interval: PX4FLOW sends dt = 0 with quality 0 (EKF2 special case)
+            n["rejected_low_quality"] += 1
+            self._flow_reject_quality = True
+            if not self._fused:
+                # as the camera does with no valid frame: "taking flow as zero" in the low-pass
+                a = 1.0 - _exp(-self._w_vel * (dt if dt > 0.0 else p.flow_noise_ref_interval_s))
+                self._vx -= a * self._vx
+                self._vy -= a * self._vy
+            return
+        if not interval_ok:
+            n["rejected_flow_interval"] += 1
+            self._flow_reject_quality = False
+            return
+        if not needed:
+            if not self._on_ground:
+                # too close to the floor to scale flow (dead zone at take-off/landing): not a fault
+                n["flow_below_min_height"] += 1
+            return
+        e_mid = self._at(t - 0.5 * dt)
+        if self._gyro_from_imu:
+            gx, gy = e_mid[4] * dt, e_mid[5] * dt
+        if (ix * ix + iy * iy) > (p.flow_max_rate_rad_s * dt) ** 2:
+            n["rejected_flow_rate"] += 1
+            self._flow_reject_quality = False
+            return
+        r_m, p_m, y_m = e_mid[1], e_mid[2], e_mid[3]
+        cr, sr = _cos(r_m), _sin(r_m)
+        cp, sp = _cos(p_m), _sin(p_m)
+        r33 = cr * cp
+        if r33 < self._cos_max_tilt:
+            n["rejected_tilt"] += 1
+            self._flow_reject_quality = False
+            return
+        # height at the middle of the integration interval (fused: from the state history)
+        h = -(e_mid[9] + self._cz) if self._fused else -self._z
+        if h < p.flow_min_height_m:
+            h = p.flow_min_height_m
+        d = h / r33
+        inv_dt = 1.0 / dt
+        fxr = (ix - gx) * inv_dt
+        fyr = (iy - gy) * inv_dt
+        vbx = fyr * d
+        vby = -fxr * d
+        # EKF2 calcOptFlowMeasVar: linear in quality between best and worst, white-noise scaled
+        w = (q - p.min_flow_quality) / self._q_span if self._q_span >= 1.0 else 0.0
+        if w > 1.0:
+            w = 1.0
+        elif w < 0.0:
+            w = 0.0
+        sig_rate = (p.flow_noise_best_rad_s * w + p.flow_noise_worst_rad_s * (1.0 - w)) * _sqrt(
+            p.flow_noise_ref_interval_s * inv_dt
+        )
+        sig_v = sig_rate * d
+        if self._fused:
+            t_ok = self._t_flow_ok
+            recovering = t_ok is None or t - t_ok > p.flow_timeout_s
+            ok = self._fused_flow(e_mid, cr, sr, cp, sp, y_m, vbx, vby, sig_v, h, recovering)
+        else:
+            ok = self._paper_flow(y_m, vbx, vby, dt, sig_v)
+        if ok:
+            n["flow_accepted"] += 1
+            self._t_flow_ok = t
+            self._flow_reject_quality = False
+
+    def on_range(self, s: RangeSample) -> None:
+        """Take one downward range (sonar) reading.
+
+        Parameters
+        ----------
+        s : RangeSample
+            ``distance_m`` along the sensor axis (body z); valid inside
+            [max(min_distance_m, range_min_m), min(max_distance_m, range_max_m)).
+        """
+        n = self._n
+        p = self.params
+        t = s.timestamp_s
+        r = s.distance_m
+        if not (_isfinite(t) and _isfinite(r)):
+            n["rejected_nonfinite"] += 1
+            return
+        t_imu = self._t_imu
+        t_last = self._t_range_last
+        if (t_last is not None and t <= t_last) or (t_imu is not None and t_imu - t > p.range_stale_s):
+            n["rejected_stale"] += 1
+            n["stale_range"] += 1
+            return
+        if t_imu is None:
+            n["rejected_no_attitude"] += 1
+            return
+        self._t_range_last = t
+        self._range_m = r
+        if self._on_ground:
+            return  # z = 0 is known; the sonar reads below its minimum here by design
+        lo, hi = p.range_min_m, p.range_max_m
+        if _isfinite(s.min_distance_m) and s.min_distance_m > lo:
+            lo = s.min_distance_m
+        if _isfinite(s.max_distance_m) and s.max_distance_m < hi:
+            hi = s.max_distance_m
+        e = self._at(t)
+        if r < lo:
+            if self._height_known and self._height() < self._dz_top_m:
+                # the expected reading in the dead zone (take-off, landing): bridged, not a fault
+                n["range_dead_zone"] += 1
+                if not self._dz_active:
+                    self._dz_active = True
+                    self._t_dz_start = t
+                    n["dead_zone_entries"] += 1
+                    if not self._fused and self._t_h_last is not None:
+                        # paper z holds the last sonar height: start the thrust model from where
+                        # that height has moved to since, not from the stale value
+                        z0 = -self._h_last + self._vz * (t_imu - self._t_h_last)
+                        self._z = z0 if z0 < 0.0 else 0.0
+                if t - self._t_dz_start <= p.dead_zone_max_s:
+                    self._t_range_ok = t
+                if self._height() > lo:
+                    # The sonar says "below my minimum": an open-loop bridge (paper's thrust model
+                    # with a mass or thrust mismatch) that climbs past it is wrong. Hold it there,
+                    # so a vehicle slow to lift off is not reported far above the floor.
+                    self._clamp_height(lo)
+            else:
+                n["range_out_of_range"] += 1
+            return
+        if r >= hi:
+            n["range_out_of_range"] += 1
+            return
+        r33 = _cos(e[1]) * _cos(e[2])
+        if r33 < self._cos_max_tilt:
+            n["rejected_tilt"] += 1
+            return
+        h = r * r33
+        ok = self._fused_range(t, e, h, r33) if self._fused else self._paper_range(t, h)
+        if ok:
+            n["range_accepted"] += 1
+            self._t_range_ok = t
+            self._dz_active = False
+            self._floor_contact = False
+            self._height_known = True
+
+    def on_thrust(self, t_s: float, thrust_n: float, mass_kg: float) -> None:
+        """Commanded collective thrust, for the ``paper`` mode's dead-zone vertical model.
+
+        Parameters
+        ----------
+        t_s : float
+            Flight-clock time of the command, s.
+        thrust_n : float
+            Collective thrust along body -z, N (>= 0).
+        mass_kg : float
+            The controller's nominal mass, kg (> 0).
+        """
+        if not (_isfinite(thrust_n) and _isfinite(mass_kg) and thrust_n >= 0.0 and mass_kg > 0.0):
+            self._n["thrust_rejected"] += 1
+            return
+        self._thrust_n = thrust_n
+        self._mass_kg = mass_kg
+        t_prev = self._t_thrust
+        self._t_thrust = t_s
+        p = self.params
+        if (
+            self._fused or t_prev is None or self._on_ground or self._dz_active or thrust_n <= 0.0
+            or self._t_range_ok is None or t_s - self._t_range_ok > p.range_timeout_s
+            or abs(self._vz) > _THRUST_SCALE_MAX_VZ_M_S
+        ):
+            return
+        dt = t_s - t_prev
+        if not 0.0 < dt <= p.imu_dt_max_s:
+            return
+        # On average the vehicle does not accelerate vertically while the sonar sees it, so the
+        # thrust that holds it is m g / cos(tilt): learn the commanded-to-effective ratio, which
+        # carries the model mismatch (mass, thrust constant, battery sag) into the next landing.
+        ratio = p.g_m_s2 * mass_kg / (thrust_n * _cos(self._roll) * _cos(self._pitch))
+        if _THRUST_SCALE_MIN <= ratio <= _THRUST_SCALE_MAX:
+            self._thrust_scale += (dt / _THRUST_SCALE_TAU_S) * (ratio - self._thrust_scale)
+
+    def set_on_ground(self, t_s: float, on_ground: bool) -> None:
+        """The runtime's word that the vehicle is on the ground (disarmed or landed): z = 0.
+
+        Parameters
+        ----------
+        t_s : float
+            Flight-clock time, s.
+        on_ground : bool
+            True while on the ground; the change to False is the take-off, which starts the
+            dead-zone bridging from z = 0.
+        """
+        if on_ground:
+            if not self._on_ground:
+                self._set_ground_state()
+            self._on_ground = True
+            self._dz_active = False
+        else:
+            if self._on_ground:
+                self._dz_active = True
+                self._t_dz_start = t_s
+                self._n["dead_zone_entries"] += 1
+                self._set_ground_state()
+                self._height_known = True
+                self._h_last = 0.0
+                self._t_h_last = t_s
+            self._on_ground = False
+        self._floor_contact = False
+        self._t_flow_ok = t_s
+        self._t_range_ok = t_s
+
+    def reset_xy(self, t_s: float) -> None:
+        """Re-zero the horizontal position (x, y = 0 now, known exactly); velocity is kept.
+
+        Parameters
+        ----------
+        t_s : float
+            Flight-clock time, s.
+        """
+        self._n["xy_resets"] += 1
+        self._x = self._y = 0.0
+        self._var_xy = 0.0
+        for k in (self._kx, self._ky):
+            k[0] = 0.0
+            k[3] = k[4] = k[5] = 0.0
+
+    # ------------------------------------------------------------------ outputs
+
+    def estimate(self, t_s: float) -> StateEstimate:
+        """The state estimate at ``t_s`` (NED, z negative up, ground at z = 0).
+
+        Parameters
+        ----------
+        t_s : float
+            Flight-clock time, s; position is extrapolated with the velocity from the last IMU
+            sample (fused) when ``t_s`` is at most ``imu_timeout_s`` later.
+
+        Returns
+        -------
+        StateEstimate
+            With ``healthy``/``reason``, 1-sigma ``pos_std_m``/``vel_std_m_s``, the latest flow
+            quality and raw range reading.
+        """
+        p = self.params
+        t_imu = self._t_imu
+        healthy, reason = self._health(t_s)
+        if self._fused:
+            kx, ky, kz = self._kx, self._ky, self._kz
+            x, y, z = kx[0], ky[0], kz[0]
+            vx, vy, vz = kx[1], ky[1], kz[1]
+            if t_imu is not None and not self._on_ground:
+                ahead = t_s - t_imu
+                if 0.0 < ahead <= p.imu_timeout_s:
+                    x += vx * ahead
+                    y += vy * ahead
+                    z += vz * ahead
+                    if z > 0.0:
+                        z = 0.0
+            pos_std = (_sqrt(max(kx[3], 0.0)), _sqrt(max(ky[3], 0.0)), _sqrt(max(kz[3], 0.0)))
+            vel_std = (_sqrt(max(kx[6], 0.0)), _sqrt(max(ky[6], 0.0)), _sqrt(max(kz[6], 0.0)))
+        else:
+            x, y, z = self._x, self._y, self._z
+            vx, vy, vz = self._vx, self._vy, self._vz
+            pos_std, vel_std = self._paper_std(t_s)
+        return StateEstimate(
+            timestamp_s=t_s,
+            x_m=x,
+            y_m=y,
+            z_m=z,
+            vx_m_s=vx,
+            vy_m_s=vy,
+            vz_m_s=vz,
+            roll_rad=self._roll,
+            pitch_rad=self._pitch,
+            yaw_rad=self._yaw,
+            rate_x_rad_s=self._wx,
+            rate_y_rad_s=self._wy,
+            rate_z_rad_s=self._wz,
+            healthy=healthy,
+            reason=reason,
+            pos_std_m=pos_std,
+            vel_std_m_s=vel_std,
+            flow_quality=self._flow_quality,
+            range_m=self._range_m,
+        )
+
+    def stats(self) -> dict[str, int]:
+        """Counters since construction: accepted/rejected samples by kind and reason, resets."""
+        return dict(self._n)
+
+    @property
+    def flow_gyro_bias_rad_s(self) -> tuple[float, float]:
+        """Current flow-gyro bias estimate (x, y), rad/s (zero when not tracked)."""
+        return (self._gbx, self._gby)
+
+    @property
+    def acc_bias_ned_m_s2(self) -> tuple[float, float, float]:
+        """Fused mode's accelerometer-bias estimate in NED, m/s^2 (zeros in paper mode)."""
+        return (self._kx[2], self._ky[2], self._kz[2])
+
+    # ------------------------------------------------------------------ internals: shared
+
+    def _push(self, t: float, roll: float, pitch: float, yaw: float, vx: float, vy: float, vz: float,
+              z: float) -> None:
+        i = self._hi + 1
+        if i == len(self._hist):
+            i = 0
+        self._hi = i
+        self._hist[i] = (t, roll, pitch, yaw, self._wx, self._wy, vx, vy, vz, z)
+        if self._hn < len(self._hist):
+            self._hn += 1
+
+    def _at(self, t: float) -> tuple[float, ...]:
+        """Newest history entry taken at or before ``t`` (the oldest one if ``t`` precedes all)."""
+        hist = self._hist
+        i = self._hi
+        for _ in range(self._hn):
+            e = hist[i]
+            if e[0] <= t:
+                return e
+            i -= 1  # negative indices wrap to the end of the ring
+        self._n["history_underrun"] += 1
+        return hist[(self._hi - self._hn + 1) % len(hist)]
+
+    def _track_gyro_bias(self, t: float, dt: float, gx: float, gy: float) -> tuple[float, float]:
+        """Update the flow-gyro bias and return the bias-corrected gyro integrals (rad)."""
+        p = self.params
+        if self._on_ground:
+            rx = ry = 0.0  # vehicle at rest: the gyro mean is its bias
+        elif self._bias_ref == "attitude":
+            e_end = self._at(t)
+            t_start = t - dt
+            prev = self._flow_prev_end
+            if prev is not None and abs(t_start - prev[0]) <= _CONTIGUOUS_TOL_S:
+                # contiguous with the previous sample: reuse its end entry so the attitude noise
+                # telescopes exactly (a float-rounded t - dt could pick the IMU sample before)
+                e_start = prev[1]
+            else:
+                e_start = self._at(t_start)
+            self._flow_prev_end = (t, e_end)
+            e_mid = self._at(t - 0.5 * dt)
+            d_roll = e_end[1] - e_start[1]
+            d_pitch = e_end[2] - e_start[2]
+            d_yaw = _wrap_pi(e_end[3] - e_start[3])
+            r_m, p_m = e_mid[1], e_mid[2]
+            # Euler increments -> body-rate integrals (p = roll' - yaw' sin(pitch),
+            # q = pitch' cos(roll) + yaw' sin(roll) cos(pitch)); consecutive samples share their
+            # end points, so the attitude noise telescopes out of the filtered mean
+            rx = d_roll - d_yaw * _sin(p_m)
+            ry = d_pitch * _cos(r_m) + d_yaw * _sin(r_m) * _cos(p_m)
+        else:
+            e_mid = self._at(t - 0.5 * dt)
+            rx, ry = e_mid[4] * dt, e_mid[5] * dt
+        alpha = dt / p.flow_gyro_bias_tau_s
+        if alpha > 1.0:
+            alpha = 1.0
+        inv_dt = 1.0 / dt
+        self._gbx += alpha * ((gx - rx) * inv_dt - self._gbx)
+        self._gby += alpha * ((gy - ry) * inv_dt - self._gby)
+        return gx - self._gbx * dt, gy - self._gby * dt
+
+    def _height(self) -> float:
+        return -(self._kz[0] if self._fused else self._z)
+
+    def _clamp_height(self, h_max: float) -> None:
+        """Bring the height estimate down to ``h_max`` and stop a climb (both modes)."""
+        if self._fused:
+            kz = self._kz
+            dz = -h_max - kz[0]
+            kz[0] += dz
+            self._cz += dz
+            if kz[1] < 0.0:
+                self._cvz -= kz[1]
+                kz[1] = 0.0
+        else:
+            self._z = -h_max
+            if self._vz < 0.0:
+                self._vz = 0.0
+
+    def _set_ground_state(self) -> None:
+        """On the ground: z = 0, at rest; x, y where they are."""
+        self._z = 0.0
+        self._vx = self._vy = self._vz = 0.0
+        kz = self._kz
+        kz[0] = 0.0
+        kz[3] = _GROUND_VAR
+        kz[4] = kz[5] = 0.0
+        for k in (self._kx, self._ky, kz):
+            k[1] = 0.0
+            k[4] = k[7] = 0.0
+            k[6] = _GROUND_VAR
+            k[8] = _GROUND_BIAS_VAR_M2_S4
+
+    def _ground_step(self, an: float, ae: float, ad: float, dt: float) -> None:
+        """Fused, on the ground: the measured NED acceleration is the bias; z and v are zero."""
+        alpha = dt / self.params.ground_bias_tau_s
+        if alpha > 1.0:
+            alpha = 1.0
+        kx, ky, kz = self._kx, self._ky, self._kz
+        kx[2] += alpha * (an - kx[2])
+        ky[2] += alpha * (ae - ky[2])
+        kz[2] += alpha * (ad - kz[2])
+        kx[1] = ky[1] = kz[1] = 0.0
+        kz[0] = 0.0
+
+    def _floor(self, z: float, vz: float, az: float, dt: float) -> tuple[float, float]:
+        """The floor at z = 0 (NED): the vertical state may not sink through it.
+
+        Touching it while descending latches a contact: a landing estimate that arrives a little early would
+        otherwise be lifted off again by the deceleration the real vehicle is still doing. The
+        contact releases once the vertical acceleration since touching adds up to a climb of
+        ``_LIFTOFF_SPEED_M_S`` (a real lift-off), on a valid sonar reading or on the runtime's
+        ground/take-off calls.
+        """
+        if not self._floor_contact:
+            if vz > _TOUCHDOWN_SPEED_M_S:
+                self._floor_contact = True
+                self._floor_vz = 0.0
+                return 0.0, 0.0
+            # grazing (noise at take-off): just hold it on the floor
+            return 0.0, vz if vz < 0.0 else 0.0
+        self._floor_vz += az * dt
+        if self._floor_vz > 0.0:
+            self._floor_vz = 0.0
+        if self._floor_vz < -_LIFTOFF_SPEED_M_S:
+            self._floor_contact = False
+            return z if z < 0.0 else 0.0, self._floor_vz
+        return 0.0, 0.0
+
+    def _health(self, t: float) -> tuple[bool, str]:
+        p = self.params
+        if self._t_imu is None:
+            return False, REASON_NO_IMU
+        if t - self._t_imu > p.imu_timeout_s:
+            return False, REASON_IMU_STALE
+        if self._on_ground:
+            return True, ""
+        if self._dz_active and self._height() < self._dz_top_m:
+            if t - self._t_dz_start > p.dead_zone_max_s:
+                return False, REASON_DEAD_ZONE_TIMEOUT
+        elif self._t_range_ok is None or not self._height_known:
+            return False, REASON_NO_HEIGHT
+        elif t - self._t_range_ok > p.range_timeout_s:
+            return False, REASON_RANGE_LOST
+        if self._t_flow_ok is None or t - self._t_flow_ok > p.flow_timeout_s:
+            return False, REASON_FLOW_LOW_QUALITY if self._flow_reject_quality else REASON_FLOW_LOST
+        return True, ""
+
+    # ------------------------------------------------------------------ internals: fused
+
+    def _fused_flow(self, e: tuple[float, ...], cr: float, sr: float, cp: float, sp: float, yaw: float,
+                    vbx: float, vby: float, sig_v: float, h: float, recovering: bool) -> bool:
+        kx, ky = self._kx, self._ky
+        if recovering:
+            # Flow is back after a gap: the dead-reckoned position has become strongly correlated
+            # with the (now badly known) velocity, and the first update would move it by the
+            # velocity innovation times that correlation, a jump the position loop would fly.
+            # Position is not observable from flow anyway: let it continue from where it is.
+            for k in (kx, ky):
+                k[4] = k[5] = 0.0
+        vxh = e[6] + self._cvx
+        vyh = e[7] + self._cvy
+        vzh = e[8] + self._cvz
+        cy, sy = _cos(yaw), _sin(yaw)
+        r11 = cp * cy
+        r12 = sr * sp * cy - cr * sy
+        r13 = cr * sp * cy + sr * sy
+        r21 = cp * sy
+        r22 = sr * sp * sy + cr * cy
+        r23 = cr * sp * sy - sr * cy
+        r33 = cr * cp
+        # body-z velocity is not seen by flow: take it from the estimate
+        vbz = r13 * vxh + r23 * vyh + r33 * vzh
+        vxm = r11 * vbx + r12 * vby + r13 * vbz
+        vym = r21 * vbx + r22 * vby + r23 * vbz
+        # height uncertainty scales the whole flow velocity
+        var_h = self._kz[3]
+        r_meas = sig_v * sig_v + (vbx * vbx + vby * vby) * var_h / (h * h)
+        nux = vxm - vxh
+        nuy = vym - vyh
+        sx = kx[6] + r_meas
+        sy_ = ky[6] + r_meas
+        g2 = self._flow_gate2
+        if nux * nux > g2 * sx or nuy * nuy > g2 * sy_:
+            self._n["flow_innovation_rejected"] += 1
+            self._flow_consec_gated += 1
+            if self._flow_consec_gated < self.params.flow_reset_count:
+                return False
+            # the filter has lost the velocity (e.g. a long dead-reckoning gap): take flow's
+            self._n["flow_resets"] += 1
+            self._flow_consec_gated = 0
+            for k, nu in ((kx, nux), (ky, nuy)):
+                k[1] += nu
+                k[6] = r_meas
+                k[4] = k[7] = 0.0
+            self._cvx += nux
+            self._cvy += nuy
+            return True
+        self._flow_consec_gated = 0
+        _, dvx = _kf_update_v(kx, nux, sx)
+        _, dvy = _kf_update_v(ky, nuy, sy_)
+        self._cvx += dvx
+        self._cvy += dvy
+        return True
+
+    def _fused_range(self, t: float, e: tuple[float, ...], h: float, r33: float) -> bool:
+        p = self.params
+        kz = self._kz
+        zh = e[9] + self._cz
+        zm = -h
+        nu = zm - zh
+        sig = p.range_noise_m * r33
+        r_meas = sig * sig
+        s = kz[3] + r_meas
+        gate2 = self._range_gate2 * s
+        if self._dz_active:
+            # leaving the dead zone: the accelerometer-only height may be a few cm off, and a
+            # valid reading just above the minimum is what leaving it looks like
+            gate2 = max(gate2, p.dead_zone_exit_gate_m * p.dead_zone_exit_gate_m)
+            if h <= p.range_min_m + p.dead_zone_exit_gate_m and nu * nu > gate2:
+                gate2 = nu * nu
+        if nu * nu > gate2:
+            if not self._range_outlier(t, h, _sqrt(gate2)):
+                return False
+            # consistent outliers: a real step (or a lost filter), re-initialise the height
+            kz[0] += nu
+            self._cz += nu
+            kz[3] = r_meas
+            kz[4] = kz[5] = 0.0
+            return True
+        self._range_consec_out = 0
+        dp, dv = _kf_update_p(kz, nu, s)
+        self._cz += dp
+        self._cvz += dv
+        if kz[0] > 0.0:
+            kz[0] = 0.0
+        return True
+
+    def _range_outlier(self, t: float, h: float, gate_m: float) -> bool:
+        """Count an outlier; True when enough consecutive ones agree to re-initialise."""
+        n = self._n
+        n["range_outliers"] += 1
+        if self._range_consec_out > 0 and abs(h - self._range_out_h) <= max(gate_m, self.params.range_gate_m):
+            self._range_consec_out += 1
+        else:
+            self._range_consec_out = 1
+        self._range_out_h = h
+        if self._range_consec_out >= self.params.range_reset_count:
+            n["range_resets"] += 1
+            self._range_consec_out = 0
+            return True
+        return False
+
+    # ------------------------------------------------------------------ internals: paper
+
+    def _paper_flow(self, yaw: float, vbx: float, vby: float, dt: float, sig_v: float) -> bool:
+        cy, sy = _cos(yaw), _sin(yaw)
+        vn = cy * vbx - sy * vby
+        ve = sy * vbx + cy * vby
+        self._x += vn * dt
+        self._y += ve * dt
+        a = 1.0 - _exp(-self._w_vel * dt)
+        self._vx += a * (vn - self._vx)
+        self._vy += a * (ve - self._vy)
+        self._var_xy += (sig_v * dt) ** 2
+        self._paper_vel_std = sig_v * _sqrt(a / (2.0 - a))
+        return True
+
+    def _paper_range(self, t: float, h: float) -> bool:
+        p = self.params
+        t_last = self._t_h_last
+        if self._dz_active:
+            if h <= p.range_min_m + p.dead_zone_exit_gate_m:
+                h_pred = h  # just out of the dead zone: the open-loop model may be well off
+            else:
+                h_pred = -self._z  # the thrust model's height
+            gate = p.dead_zone_exit_gate_m
+        elif t_last is not None and self._height_known:
+            span = t - t_last
+            if span > _PAPER_VZ_MAX_GAP_S:
+                span = _PAPER_VZ_MAX_GAP_S
+            h_pred = self._h_last - self._vz * span
+            gate = p.range_gate_m
+        else:
+            h_pred = h  # first height ever (started in the air): take it
+            gate = p.range_gate_m
+        if abs(h - h_pred) > gate:
+            if not self._range_outlier(t, h, gate):
+                return False
+            t_last = None  # re-initialised: do not differentiate across the step
+        else:
+            self._range_consec_out = 0
+        if t_last is not None and not self._dz_active:
+            span = t - t_last
+            if 0.0 < span <= _PAPER_VZ_MAX_GAP_S:
+                vz_raw = -(h - self._h_last) / span
+                a = 1.0 - _exp(-self._w_vz * span)
+                self._vz += a * (vz_raw - self._vz)
+        self._h_last = h
+        self._t_h_last = t
+        self._z = -h
+        return True
+
+    def _paper_dead_zone_step(self, dt: float, roll: float, pitch: float) -> None:
+        """Vertical model on the commanded thrust: z_ddot = g - k T cos(roll) cos(pitch) / m (NED).
+
+        ``k`` is the learnt effective/commanded thrust ratio (1 until the first sonar-covered hover).
+        """
+        if self._mass_kg > 0.0:
+            thrust = self._thrust_n * self._thrust_scale
+            az = self.params.g_m_s2 - thrust * _cos(roll) * _cos(pitch) / self._mass_kg
+        else:
+            az = 0.0  # no thrust known yet: hold
+        self._vz += az * dt
+        self._z += self._vz * dt
+        if self._floor_contact or self._z > 0.0:
+            self._z, self._vz = self._floor(self._z, self._vz, az, dt)
+
+    def _paper_std(self, t: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """Paper mode's equivalent confidence (heuristic: it has no covariance)."""
+        p = self.params
+        var_xy = self._var_xy
+        vel_std = self._paper_vel_std
+        if self._t_flow_ok is not None and not self._on_ground:
+            lost = t - self._t_flow_ok - _PAPER_FLOW_GRACE_S
+            if lost > 0.0:
+                var_xy += (_PAPER_LOST_VEL_STD_M_S * lost) ** 2
+                vel_std = max(vel_std, _PAPER_LOST_VEL_STD_M_S)
+        sxy = _sqrt(var_xy)
+        sz = 0.0 if self._on_ground else p.range_noise_m
+        svz = 0.0 if self._on_ground else self._paper_vz_std
+        if not self._on_ground and self._t_range_ok is not None:
+            age = t - self._t_range_ok
+            if age > p.range_timeout_s:
+                sz += _PAPER_LOST_VEL_STD_M_S * (age - p.range_timeout_s)
+        return (sxy, sxy, sz), (vel_std, vel_std, svz)
+
+
+def make_estimator(mode: str, **overrides: object) -> Estimator:
+    """Build an :class:`Estimator` for ``mode`` ("paper" or "fused") with parameter overrides.
+
+    Parameters
+    ----------
+    mode : str
+        Estimator mode.
+    **overrides
+        Any :class:`EstimatorParams` field (units in the names); unknown names raise ConfigError.
+
+    Returns
+    -------
+    Estimator
+    """
+    from dataclasses import fields
+
+    from flightstack.core.errors import ConfigError
+
+    known = {f.name for f in fields(EstimatorParams)}
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        raise ConfigError(f"unknown estimator parameter(s): {', '.join(unknown)}", "estimator")
+    return Estimator(EstimatorParams(mode=mode, **overrides))  # type: ignore[arg-type]

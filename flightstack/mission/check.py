@@ -1,0 +1,50 @@
+"""``flightstack check MISSION.yaml...``: validate mission files without flying.
+
+Prints ``OK <path>`` on standard output for each valid file and the one-line
+``FILE:LINE: KEY: problem`` on standard error for each invalid one. Exit code 0 when every
+file is valid, 2 otherwise (contracts.md). The only I/O here is reading the files and
+printing; the checks are ``schema.load_mission``'s.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import TextIO
+
+from flightstack.core.errors import ConfigError
+from flightstack.mission.schema import load_mission
+
+EXIT_OK = 0
+EXIT_INVALID = 2
+
+
+def check_main(paths: list[str], *, out: TextIO | None = None, err: TextIO | None = None) -> int:
+    """Validate mission files.
+
+    Parameters
+    ----------
+    paths : list of str
+        mission files
+    out, err : text streams, optional
+        where ``OK`` lines and errors go (default: stdout, stderr)
+
+    Returns
+    -------
+    int
+        0 when every file is valid, 2 otherwise (also for no files)
+    """
+    out = out if out is not None else sys.stdout
+    err = err if err is not None else sys.stderr
+    if not paths:
+        print("flightstack check: no mission files given", file=err)
+        return EXIT_INVALID
+    code = EXIT_OK
+    for path in paths:
+        try:
+            load_mission(path)
+        except ConfigError as exc:
+            print(str(exc), file=err)
+            code = EXIT_INVALID
+        else:
+            print(f"OK {path}", file=out)
+    return code

@@ -1,0 +1,578 @@
+"""A mission as frozen data: what ``load_mission`` returns and the runner, runtime and checks read.
+
+Everything here is SI, NED and radians (degrees exist only in the YAML keys ending ``_deg``,
+converted once by the loader). Positions are relative to the take-off point: ``x_m``/``y_m``
+are metres north/east of where the vehicle took off and ``z_m`` is NED down from the take-off
+ground (so 0.7 m up is ``z_m = -0.7``). The runner adds the take-off position it is given.
+
+Each segment and expectation keeps ``line``, its line in the mission file (0 when built in
+code), and :meth:`MissionSpec.where` maps any dotted key to ``FILE:LINE: KEY`` so that the
+runtime can name the place in the file when something it validates later (for example a
+controller override the parameter set does not have) is wrong.
+
+The schema reference (every key, unit, default and limit) is docs/missions.md.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import ClassVar
+
+from flightstack.core.disturbances import Disturbance
+from flightstack.core.errors import ConfigError
+from flightstack.mission import limits as L
+
+Vec3 = tuple[float, float, float]
+Window = tuple[float, float]
+
+VEHICLES = ("hummingbird", "rotorpy", "boucek")
+SENSOR_PROFILES = ("default", "ideal")
+LOOP_CONTROLLERS = ("ude", "pid")
+PARAM_SETS = ("paper", "paper_case5")
+FEEDFORWARDS = ("paper", "physical")
+ESTIMATOR_MODES = ("paper", "fused")
+DIRECTIONS = ("cw", "ccw")
+PILOT_ACTIONS = ("take_over", "sticks", "release")
+FAULT_NAMES = ("flow_loss", "sonar_loss", "imu_loss", "link_loss", "loop_freeze", "rc_loss")
+# Failsafe names the safety supervisor and runtime report (flightstack/safety/rules.py); an
+# ``expect: failsafe:`` outside this list is accepted (new rules may come) but docs list these.
+KNOWN_FAILSAFES = (
+    "estimator_unhealthy",
+    "imu_stale",
+    "link_lost",
+    "loop_stalled",
+    "loop_stall",
+    "geofence_breach",
+    "attitude_exceeded",
+    "battery_low",
+    "rc_lost",
+)
+
+
+def _finite(obj: object, *names: str) -> None:
+    for n in names:
+        v = getattr(obj, n)
+        if v is not None and not math.isfinite(v):
+            raise ConfigError(f"{n} must be finite, got {v!r}", where=type(obj).__name__)
+
+
+def _positive(obj: object, *names: str) -> None:
+    for n in names:
+        v = getattr(obj, n)
+        if v is not None and not (math.isfinite(v) and v > 0.0):
+            raise ConfigError(f"{n} must be a finite number > 0, got {v!r}", where=type(obj).__name__)
+
+
+# ============================================================================ controller, estimator
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ControllerSpec:
+    """Controller selection per loop, the named parameter set and inline overrides.
+
+    ``overrides`` maps ``"<axis>.<parameter>"`` (axis one of x, y, z, roll, pitch, yaw; the
+    parameter name with its unit suffix, as the parameter set spells it, e.g.
+    ``"x.lambda_per_s"``) to a value in that parameter's unit. The loader checks the form and
+    that values are finite; the control package checks the names when it builds the set.
+    """
+
+    position: str = "ude"
+    attitude: str = "ude"
+    params: str = "paper"
+    feedforward: str = "paper"
+    overrides: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
+
+    def __post_init__(self) -> None:
+        for n, allowed in (
+            ("position", LOOP_CONTROLLERS),
+            ("attitude", LOOP_CONTROLLERS),
+            ("params", PARAM_SETS),
+            ("feedforward", FEEDFORWARDS),
+        ):
+            if getattr(self, n) not in allowed:
+                raise ConfigError(f"{n} must be one of {', '.join(allowed)}", where="ControllerSpec")
+        for k, v in self.overrides.items():
+            if not math.isfinite(v):
+                raise ConfigError(f"override {k} must be finite", where="ControllerSpec")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class EstimatorSpec:
+    """``mode``: ``paper`` (the paper's integrate-flow pipeline) or ``fused`` (Kalman filter).
+
+    ``source``: where PX4FLOW samples come from: ``backend`` (the vehicle backend's own flow
+    stream; the simulator's camera) or a pymavlink URL / serial port for hardware; the CLI's
+    ``--flow`` overrides it.
+    """
+
+    mode: str = "fused"
+    source: str = "backend"
+
+    def __post_init__(self) -> None:
+        if self.mode not in ESTIMATOR_MODES:
+            raise ConfigError(f"mode must be one of {', '.join(ESTIMATOR_MODES)}", where="EstimatorSpec")
+
+
+# ============================================================================ segments
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Point:
+    """A position relative to the take-off point; ``z_m`` None keeps the current altitude."""
+
+    x_m: float
+    y_m: float
+    z_m: float | None = None
+    yaw_rad: float | None = None
+
+    def __post_init__(self) -> None:
+        _finite(self, "x_m", "y_m", "z_m", "yaw_rad")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TakeoffSegment:
+    """Climb vertically from the ground (z = 0) through the sonar dead zone to ``z_m``."""
+
+    kind: ClassVar[str] = "takeoff"
+    name: str = ""
+    line: int = 0
+    z_m: float = -0.7
+    climb_speed_m_s: float = L.DEFAULT_CLIMB_SPEED_M_S
+    accel_m_s2: float = L.DEFAULT_ACCEL_M_S2
+
+    def __post_init__(self) -> None:
+        _positive(self, "climb_speed_m_s", "accel_m_s2")
+        if not (math.isfinite(self.z_m) and self.z_m < 0.0):
+            raise ConfigError("z_m must be above the ground (negative, NED)", where="TakeoffSegment")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class HoverSegment:
+    """Hold the current position for ``duration_s`` (turning to ``yaw_rad`` if given)."""
+
+    kind: ClassVar[str] = "hover"
+    name: str = ""
+    line: int = 0
+    duration_s: float = 1.0
+    yaw_rad: float | None = None
+
+    def __post_init__(self) -> None:
+        _positive(self, "duration_s")
+        _finite(self, "yaw_rad")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class GotoSegment:
+    """Fly straight to a point (None coordinates keep their current value), rest to rest.
+
+    Exactly one of ``speed_m_s`` (cruise speed, S-curve acceleration at ``accel_m_s2``) and
+    ``duration_s`` (a minimum-jerk move of that duration) is set.
+    """
+
+    kind: ClassVar[str] = "goto"
+    name: str = ""
+    line: int = 0
+    x_m: float | None = None
+    y_m: float | None = None
+    z_m: float | None = None
+    speed_m_s: float | None = L.DEFAULT_SPEED_M_S
+    duration_s: float | None = None
+    yaw_rad: float | None = None
+    accel_m_s2: float = L.DEFAULT_ACCEL_M_S2
+
+    def __post_init__(self) -> None:
+        _finite(self, "x_m", "y_m", "z_m", "yaw_rad")
+        _positive(self, "speed_m_s", "duration_s", "accel_m_s2")
+        if (self.speed_m_s is None) == (self.duration_s is None):
+            raise ConfigError("exactly one of speed_m_s and duration_s", where="GotoSegment")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class WaypointsSegment:
+    """Fly through ``points`` in order, coming to rest (and dwelling ``dwell_s``) at each."""
+
+    kind: ClassVar[str] = "waypoints"
+    name: str = ""
+    line: int = 0
+    points: tuple[Point, ...] = ()
+    speed_m_s: float = L.DEFAULT_SPEED_M_S
+    dwell_s: float = 0.0
+    accel_m_s2: float = L.DEFAULT_ACCEL_M_S2
+
+    def __post_init__(self) -> None:
+        _positive(self, "speed_m_s", "accel_m_s2")
+        if not self.points:
+            raise ConfigError("points must not be empty", where="WaypointsSegment")
+        if not (math.isfinite(self.dwell_s) and self.dwell_s >= 0.0):
+            raise ConfigError("dwell_s must be >= 0", where="WaypointsSegment")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LineSegment:
+    """Fly from ``start`` to ``end`` at ``speed_m_s`` (approaching ``start`` first if needed)."""
+
+    kind: ClassVar[str] = "line"
+    name: str = ""
+    line: int = 0
+    start: Point
+    end: Point
+    speed_m_s: float = L.DEFAULT_SPEED_M_S
+    approach_speed_m_s: float = L.DEFAULT_SPEED_M_S
+    yaw_rad: float | None = None
+    accel_m_s2: float = L.DEFAULT_ACCEL_M_S2
+
+    def __post_init__(self) -> None:
+        _positive(self, "speed_m_s", "approach_speed_m_s", "accel_m_s2")
+        _finite(self, "yaw_rad")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class CircleSegment:
+    """Circle around a centre: ``laps`` turns at ``period_s`` per turn once up to speed.
+
+    The angle is measured from north (+x) towards east (+y); ``cw`` (seen from above) flies
+    north -> east -> south, i.e. increasing angle. The vehicle enters at ``start_angle_rad``
+    (default: the point of the circle nearest to where it is), speeds up and slows down
+    smoothly within the laps, and the approach to the entry point is planned automatically.
+    """
+
+    kind: ClassVar[str] = "circle"
+    name: str = ""
+    line: int = 0
+    centre_x_m: float = 0.0
+    centre_y_m: float = 0.0
+    z_m: float | None = None
+    diameter_m: float = 1.0
+    period_s: float = 15.0
+    laps: float = 1.0
+    direction: str = "ccw"
+    start_angle_rad: float | None = None
+    yaw_rad: float | None = None
+    approach_speed_m_s: float = L.DEFAULT_SPEED_M_S
+    accel_m_s2: float = L.DEFAULT_ACCEL_M_S2
+
+    def __post_init__(self) -> None:
+        _finite(self, "centre_x_m", "centre_y_m", "z_m", "start_angle_rad", "yaw_rad")
+        _positive(self, "diameter_m", "period_s", "laps", "approach_speed_m_s", "accel_m_s2")
+        if self.direction not in DIRECTIONS:
+            raise ConfigError("direction must be cw or ccw", where="CircleSegment")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FigureEightSegment:
+    """A figure eight (lemniscate of Gerono) through its centre.
+
+    Along the main axis (``axis_rad`` from north towards east) the offset is
+    ``length_m / 2 * sin(phi)``, across it ``width_m / 2 * sin(2 phi)``; one figure per
+    ``period_s`` once up to speed, ``laps`` figures in all, starting and ending at the centre.
+    """
+
+    kind: ClassVar[str] = "figure_eight"
+    name: str = ""
+    line: int = 0
+    centre_x_m: float = 0.0
+    centre_y_m: float = 0.0
+    z_m: float | None = None
+    length_m: float = 2.0
+    width_m: float = 1.0
+    axis_rad: float = 0.0
+    period_s: float = 20.0
+    laps: float = 1.0
+    yaw_rad: float | None = None
+    approach_speed_m_s: float = L.DEFAULT_SPEED_M_S
+    accel_m_s2: float = L.DEFAULT_ACCEL_M_S2
+
+    def __post_init__(self) -> None:
+        _finite(self, "centre_x_m", "centre_y_m", "z_m", "axis_rad", "yaw_rad")
+        _positive(self, "length_m", "width_m", "period_s", "laps", "approach_speed_m_s", "accel_m_s2")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LandSegment:
+    """Descend vertically through the sonar dead zone; touchdown ends the mission."""
+
+    kind: ClassVar[str] = "land"
+    name: str = ""
+    line: int = 0
+    descent_speed_m_s: float = L.DEFAULT_DESCENT_SPEED_M_S
+    accel_m_s2: float = L.DEFAULT_ACCEL_M_S2
+    touchdown_thrust_frac: float = L.TOUCHDOWN_THRUST_FRAC
+    touchdown_dwell_s: float = L.TOUCHDOWN_DWELL_S
+
+    def __post_init__(self) -> None:
+        _positive(self, "descent_speed_m_s", "accel_m_s2", "touchdown_thrust_frac", "touchdown_dwell_s")
+
+
+Segment = (
+    TakeoffSegment
+    | HoverSegment
+    | GotoSegment
+    | WaypointsSegment
+    | LineSegment
+    | CircleSegment
+    | FigureEightSegment
+    | LandSegment
+)
+SEGMENT_KINDS = ("takeoff", "hover", "goto", "waypoints", "line", "circle", "figure_eight", "land")
+
+
+def segment_label(index: int, seg: Segment) -> str:
+    """How logs and events name a segment: its ``name`` or ``"<index>:<kind>"``."""
+    return seg.name or f"{index}:{seg.kind}"
+
+
+# ============================================================================ geofence
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Geofence:
+    """Where the vehicle may be, relative to the take-off point.
+
+    Either a box (``x_min_m`` .. ``y_max_m``) or a cylinder of ``radius_m`` around the take-off
+    point (then the box fields are +-radius), and at most ``max_altitude_m`` above the take-off
+    ground. There is no lower bound: the ground is.
+    """
+
+    x_min_m: float = -L.DEFAULT_FENCE_HALF_WIDTH_M
+    x_max_m: float = L.DEFAULT_FENCE_HALF_WIDTH_M
+    y_min_m: float = -L.DEFAULT_FENCE_HALF_WIDTH_M
+    y_max_m: float = L.DEFAULT_FENCE_HALF_WIDTH_M
+    radius_m: float | None = None
+    max_altitude_m: float = L.DEFAULT_FENCE_MAX_ALTITUDE_M
+
+    def __post_init__(self) -> None:
+        _finite(self, "x_min_m", "x_max_m", "y_min_m", "y_max_m", "radius_m", "max_altitude_m")
+        if not (self.x_min_m < 0.0 < self.x_max_m and self.y_min_m < 0.0 < self.y_max_m):
+            raise ConfigError("the fence must contain the take-off point", where="Geofence")
+        _positive(self, "radius_m", "max_altitude_m")
+
+    def contains(self, x_m: float, y_m: float, z_m: float, margin_m: float = 0.0) -> bool:
+        """True when the point (take-off relative, NED) is ``margin_m`` or more inside the fence."""
+        if -z_m > self.max_altitude_m - margin_m:
+            return False
+        if self.radius_m is not None:
+            return math.hypot(x_m, y_m) <= self.radius_m - margin_m
+        return (
+            self.x_min_m + margin_m <= x_m <= self.x_max_m - margin_m
+            and self.y_min_m + margin_m <= y_m <= self.y_max_m - margin_m
+        )
+
+
+# ============================================================================ expectations
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class AxisLimits:
+    """Per-axis position limits [m]; None: not checked."""
+
+    x: float | None = None
+    y: float | None = None
+    z: float | None = None
+
+    def items(self) -> tuple[tuple[str, float], ...]:
+        """The (axis, limit) pairs that are set."""
+        return tuple((a, v) for a, v in (("x", self.x), ("y", self.y), ("z", self.z)) if v is not None)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class AttitudeLimits:
+    """Per-axis attitude limits [rad] (YAML gives degrees); None: not checked."""
+
+    roll_rad: float | None = None
+    pitch_rad: float | None = None
+    yaw_rad: float | None = None
+
+    def items(self) -> tuple[tuple[str, float], ...]:
+        """The (axis, limit [rad]) pairs that are set; axis is roll, pitch or yaw."""
+        return tuple(
+            (a, v)
+            for a, v in (("roll", self.roll_rad), ("pitch", self.pitch_rad), ("yaw", self.yaw_rad))
+            if v is not None
+        )
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TrackingLimits:
+    """Tracking-error limits over one window of mission time.
+
+    ``window_s`` None is the report's default selection (the rows in ``mission`` mode).
+    ``*_true_*`` compare the simulator's truth with the reference and are checked only when
+    the log has truth. Attitude limits are in radians here (the report gives degrees).
+    """
+
+    window_s: Window | None = None
+    rmse_m: AxisLimits | None = None
+    max_error_m: AxisLimits | None = None
+    rmse_true_m: AxisLimits | None = None
+    max_error_true_m: AxisLimits | None = None
+    rmse_att: AttitudeLimits | None = None
+    max_error_att: AttitudeLimits | None = None
+    line: int = 0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class DisturbanceLimits:
+    """Limits on the report's per-disturbance figures (``name`` None: every disturbance)."""
+
+    name: str | None = None
+    min_peak_m: float | None = None
+    max_peak_m: float | None = None
+    max_recovery_s: float | None = None
+    line: int = 0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class EventExpectation:
+    """An event that must appear in the log's events: ``event`` equal, ``detail`` (if given) a
+    whole word of the event's detail, at a mission time inside ``window_s`` (if given)."""
+
+    event: str
+    detail: str | None = None
+    window_s: Window | None = None
+    line: int = 0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Expectations:
+    """What makes ``flightstack run`` exit 0. See :func:`flightstack.mission.expect.evaluate`.
+
+    ``failsafe``: the failsafe this mission expects (then it must happen, and no other);
+    ``no_failsafe``: any failsafe fails the mission (the default; ignored when ``failsafe``
+    is set).
+    """
+
+    no_failsafe: bool = True
+    failsafe: str | None = None
+    limits: tuple[TrackingLimits, ...] = ()
+    disturbances: tuple[DisturbanceLimits, ...] = ()
+    events: tuple[EventExpectation, ...] = ()
+    line: int = 0
+
+
+# ============================================================================ pilot, faults, sim
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class PilotEvent:
+    """A scripted safety-pilot action at mission time ``t_s`` (simulator backends).
+
+    ``take_over``: the pilot asks for manual control (sticks centred); ``sticks``: stick
+    positions from ``t_s`` until the next event (roll/pitch/yaw in [-1, 1], throttle in
+    [0, 1], 0.5 = hover); ``release``: the pilot hands back (sticks centred).
+    """
+
+    t_s: float
+    action: str
+    roll_norm: float = 0.0
+    pitch_norm: float = 0.0
+    yaw_norm: float = 0.0
+    throttle_norm: float = 0.5
+    line: int = 0
+
+    def __post_init__(self) -> None:
+        if self.action not in PILOT_ACTIONS:
+            raise ConfigError(f"action must be one of {', '.join(PILOT_ACTIONS)}", where="PilotEvent")
+        _finite(self, "t_s", "roll_norm", "pitch_norm", "yaw_norm", "throttle_norm")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FaultSpec:
+    """An injected fault from ``start_s`` to ``end_s`` (mission time; inf: to the end)."""
+
+    name: str
+    start_s: float
+    end_s: float = math.inf
+    line: int = 0
+
+    def __post_init__(self) -> None:
+        if self.name not in FAULT_NAMES:
+            raise ConfigError(f"name must be one of {', '.join(FAULT_NAMES)}", where="FaultSpec")
+        if not (self.end_s > self.start_s >= 0.0):
+            raise ConfigError("need 0 <= start_s < end_s", where="FaultSpec")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class MismatchSpec:
+    """Plant versus controller-nominal mismatch, ``(plant - nominal) / nominal``; None: default."""
+
+    mass_frac: float | None = None
+    inertia_frac: float | None = None
+    thrust_constant_frac: float | None = None
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class PayloadChange:
+    """``mass_kg`` added to the plant at mission time ``t_s`` (negative: dropped)."""
+
+    t_s: float
+    mass_kg: float
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SimSpec:
+    """Simulator settings (ignored by hardware backends); None leaves the simulator's default."""
+
+    wind_ned_m_s: Vec3 | None = None
+    gust_sigma_m_s: float | None = None
+    mismatch: MismatchSpec | None = None
+    ground_texture_norm: float | None = None
+    lighting_norm: float | None = None
+    payload_change: PayloadChange | None = None
+    battery_sag: bool | None = None
+
+
+# ============================================================================ the mission
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class MissionSpec:
+    """A validated mission (SI, NED, take-off relative). Built by ``load_mission``."""
+
+    name: str
+    description: str = ""
+    vehicle: str = "hummingbird"
+    sensors: str = "default"
+    controller: ControllerSpec = field(default_factory=ControllerSpec)
+    estimator: EstimatorSpec = field(default_factory=EstimatorSpec)
+    segments: tuple[Segment, ...] = ()
+    disturbances: tuple[Disturbance, ...] = ()
+    geofence: Geofence = field(default_factory=Geofence)
+    expect: Expectations = field(default_factory=Expectations)
+    pilot: tuple[PilotEvent, ...] = ()
+    faults: tuple[FaultSpec, ...] = ()
+    sim: SimSpec = field(default_factory=SimSpec)
+    seed: int | None = None
+    source: str = ""
+    locations: tuple[tuple[str, int], ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.vehicle not in VEHICLES:
+            raise ConfigError(f"vehicle must be one of {', '.join(VEHICLES)}", where="MissionSpec")
+        if self.sensors not in SENSOR_PROFILES:
+            raise ConfigError(f"sensors must be one of {', '.join(SENSOR_PROFILES)}", where="MissionSpec")
+        if len(self.segments) < 2 or self.segments[0].kind != "takeoff" or self.segments[-1].kind != "land":
+            raise ConfigError("segments must start with takeoff and end with land", where="MissionSpec")
+
+    def line_of(self, key: str) -> int | None:
+        """The file line of a dotted key (``"controller.overrides.x.lambda_per_s"``), or None."""
+        for k, line in self.locations:
+            if k == key:
+                return line
+        return None
+
+    def where(self, key: str) -> str:
+        """``FILE:LINE: KEY`` for a dotted key, for errors found after loading.
+
+        Falls back to the nearest enclosing key that has a line, then to the file alone.
+        """
+        probe = key
+        while probe:
+            line = self.line_of(probe)
+            if line is not None:
+                return f"{self.source}:{line}: {key}"
+            cut = max(probe.rfind("."), probe.rfind("["))
+            probe = probe[:cut] if cut > 0 else ""
+        return f"{self.source}:1: {key}"

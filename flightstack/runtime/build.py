@@ -1,0 +1,223 @@
+"""Build a flight's pure components and its backend from a mission.
+
+This is the one place that maps the mission schema onto the estimator, the controllers, the
+supervisor, the mission runner and the simulator's configuration, so each of those stays
+ignorant of the others.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+from flightstack.core.disturbances import DisturbanceSet
+from flightstack.core.errors import ConfigError
+from flightstack.core.types import CommandLevel
+from flightstack.runtime.backends import BackendUri
+
+G_M_S2 = 9.80665
+FORCE_POINTS = ("force_x", "force_y", "force_z")
+BACKEND_KIND = {"sim": "sim", "px4": "px4_companion_estimate", "asctec": "asctec"}
+
+
+def nominal_vehicle(spec: Any) -> Any:
+    """The controllers' nominal model: the vehicle profile as published (not the true plant)."""
+    from flightstack.control.params import NominalVehicle
+    from sim_backend.config import VEHICLE_PROFILES
+
+    if spec.vehicle not in VEHICLE_PROFILES:
+        raise ConfigError(f"unknown vehicle {spec.vehicle!r}; one of {', '.join(VEHICLE_PROFILES)}", "vehicle")
+    v = VEHICLE_PROFILES[spec.vehicle]
+    return NominalVehicle(
+        mass_kg=v.mass_kg,
+        inertia_xx_kg_m2=v.inertia_xx_kg_m2,
+        inertia_yy_kg_m2=v.inertia_yy_kg_m2,
+        inertia_zz_kg_m2=v.inertia_zz_kg_m2,
+        arm_length_m=v.arm_length_m,
+        thrust_coeff_n_s2=v.thrust_coeff_n_s2,
+        moment_coeff_nm_s2=v.moment_coeff_nm_s2,
+        rotor_speed_min_rad_s=v.rotor_speed_min_rad_s,
+        rotor_speed_max_rad_s=v.rotor_speed_max_rad_s,
+    )
+
+
+def sim_config(spec: Any) -> Any:
+    """SimConfig for the mission's vehicle, sensors and ``sim:`` section."""
+    from sim_backend import config as sc
+
+    cfg = sc.default_sim_config(spec.vehicle, spec.sensors)
+    s = spec.sim
+    kw: dict[str, Any] = {}
+    if s.mismatch is not None:
+        m = cfg.mismatch
+        kw["mismatch"] = dataclasses.replace(
+            m,
+            mass_scale=1.0 + s.mismatch.mass_frac if s.mismatch.mass_frac is not None else m.mass_scale,
+            inertia_scale=1.0 + s.mismatch.inertia_frac if s.mismatch.inertia_frac is not None else m.inertia_scale,
+            thrust_coeff_scale=1.0 + s.mismatch.thrust_constant_frac
+            if s.mismatch.thrust_constant_frac is not None
+            else m.thrust_coeff_scale,
+        )
+    if s.wind_ned_m_s is not None or s.gust_sigma_m_s is not None:
+        kw["wind"] = dataclasses.replace(
+            cfg.wind,
+            steady_ned_m_s=tuple(s.wind_ned_m_s) if s.wind_ned_m_s is not None else cfg.wind.steady_ned_m_s,
+            gust_sigma_m_s=s.gust_sigma_m_s if s.gust_sigma_m_s is not None else cfg.wind.gust_sigma_m_s,
+        )
+    if s.ground_texture_norm is not None or s.lighting_norm is not None:
+        kw["ground"] = dataclasses.replace(
+            cfg.ground,
+            texture=s.ground_texture_norm if s.ground_texture_norm is not None else cfg.ground.texture,
+            lighting=s.lighting_norm if s.lighting_norm is not None else cfg.ground.lighting,
+        )
+    if s.payload_change is not None:
+        kw["payload"] = sc.PayloadChange(t_s=s.payload_change.t_s, mass_kg=s.payload_change.mass_kg)
+    if s.battery_sag is not None:
+        kw["battery"] = dataclasses.replace(cfg.battery, enabled=bool(s.battery_sag))
+    forces = tuple(d for d in spec.disturbances if d.point in FORCE_POINTS)
+    if forces:
+        kw["forces"] = DisturbanceSet(forces)
+    return dataclasses.replace(cfg, **kw) if kw else cfg
+
+
+class Components:
+    """Everything pure a flight needs, plus the small adapters the runtime calls."""
+
+    def __init__(self, spec: Any, uri: BackendUri) -> None:
+        from flightstack.control.attitude import AttitudeController
+        from flightstack.control.mixer import Mixer
+        from flightstack.control.params import get_params
+        from flightstack.control.position import PositionController
+        from flightstack.estimation.estimator import make_estimator
+        from flightstack.mission.runner import MissionRunner
+        from flightstack.safety.supervisor import Supervisor, SupervisorParams
+
+        from flightstack.runtime.app import ATTITUDE_RATE_HZ, POSITION_RATE_HZ
+
+        self.spec = spec
+        c = spec.controller
+        overrides = dict(c.overrides)
+        params = get_params(c.params, overrides or None)
+        params = dataclasses.replace(
+            params,
+            **{
+                k: v
+                for k, v in (("position_law", c.position), ("attitude_law", c.attitude), ("feedforward", c.feedforward))
+                if hasattr(params, k)
+            },
+        )
+        self.params = params
+        self.vehicle = nominal_vehicle(spec)
+        self.mass_kg = self.vehicle.mass_kg
+        self.hover_thrust_n = self.mass_kg * G_M_S2
+        self.position = PositionController(params, self.vehicle, 1.0 / POSITION_RATE_HZ)
+        self.attitude = AttitudeController(params, self.vehicle, 1.0 / ATTITUDE_RATE_HZ)
+        self.mixer = Mixer(self.vehicle)
+        self.estimator = make_estimator(spec.estimator.mode)
+        self.runner = MissionRunner(spec, 0.0, 0.0, 0.0)
+        self.runner_holding = False
+        self.runner_landing = False
+        self.disturbances = DisturbanceSet(tuple(d for d in spec.disturbances if d.point not in FORCE_POINTS))
+        self.freeze_windows = tuple((f.start_s, f.end_s) for f in spec.faults if f.name == "loop_freeze")
+        g = spec.geofence
+        kind = BACKEND_KIND[uri.kind]
+        self.supervisor_params = SupervisorParams(
+            backend_kind=kind,
+            fence_x_min_m=g.x_min_m,
+            fence_x_max_m=g.x_max_m,
+            fence_y_min_m=g.y_min_m,
+            fence_y_max_m=g.y_max_m,
+            fence_alt_max_m=g.max_altitude_m,
+        )
+        self.loop_stall_s = self.supervisor_params.position_loop_timeout_s
+        self.supervisor = Supervisor(self.supervisor_params)
+        self.backend_has_rc = True
+        self._Event = __import__("flightstack.safety.modes", fromlist=["Event"]).Event
+
+    # ---- supervisor adapters
+    def make_inputs(self, **kw: Any) -> Any:
+        from flightstack.safety.supervisor import SupervisorInputs
+
+        return SupervisorInputs(**kw)
+
+    def prearm(self, inputs: Any) -> list[str]:
+        return list(
+            self.supervisor.prearm_check(inputs, mission_ok=True, mission_inside_fence=True, backend_has_rc=self.backend_has_rc)
+        )
+
+    def supervisor_handle(self, mt: float, name: str, detail: str = "") -> Any:
+        return self.supervisor.handle(mt, self._Event[name], detail)
+
+    def supervisor_update(self, inputs: Any) -> Any:
+        return self.supervisor.update(inputs)
+
+    def supervisor_force_manual(self, mt: float, reason: str) -> Any:
+        return self.supervisor.handle(mt, self._Event.FAILSAFE_MANUAL, reason)
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "control": self.params,
+            "vehicle_nominal": self.vehicle,
+            "estimator_mode": self.spec.estimator.mode,
+            "supervisor": self.supervisor_params,
+            "rates_hz": {"attitude": 500.0, "position": 100.0},
+        }
+
+
+def build_components(spec: Any, uri: BackendUri) -> Components:
+    return Components(spec, uri)
+
+
+def open_backend(spec: Any, uri: BackendUri, *, seed: int, realtime: bool) -> Any:
+    if uri.kind == "sim":
+        from sim_backend.backend import FaultWindow, PilotAction, SimBackend
+
+        level = CommandLevel.ATTITUDE if uri.target == "attitude" else CommandLevel.MOTOR
+        b = SimBackend(sim_config(spec), seed=seed, command_level=level, realtime=realtime)
+        b.load_script(
+            tuple(
+                PilotAction(p.t_s, p.action, p.roll_norm, p.pitch_norm, p.yaw_norm, p.throttle_norm)
+                for p in spec.pilot
+            ),
+            tuple(FaultWindow(f.name, f.start_s, f.end_s) for f in spec.faults if f.name != "loop_freeze"),
+        )
+        return b
+    if uri.kind == "px4":
+        from drivers.px4_backend import Px4Backend
+
+        position_source = uri.options.get("position", "companion")
+        return Px4Backend(uri.target, position_source=position_source, mass_kg=nominal_vehicle(spec).mass_kg)
+    if uri.kind == "asctec":
+        from drivers.asctec_backend import AsctecBackend
+
+        mode = uri.options.get("mode", "ll")
+        baud = int(uri.options.get("baud", "57600" if mode == "ll" else "921600"))
+        return AsctecBackend(uri.target, mode=mode, baud=baud, mass_kg=nominal_vehicle(spec).mass_kg)
+    raise ConfigError(f"unknown backend {uri.kind!r}", "--backend")
+
+
+def open_backend_for_probe(uri: BackendUri) -> Any:
+    if uri.kind == "sim":
+        from sim_backend.backend import SimBackend
+        from sim_backend.config import default_sim_config
+
+        level = CommandLevel.ATTITUDE if uri.target == "attitude" else CommandLevel.MOTOR
+        return SimBackend(default_sim_config(), seed=0, command_level=level)
+    from flightstack.mission.spec import MissionSpec
+
+    return open_backend(MissionSpec(name="probe"), uri, seed=0, realtime=True)
+
+
+def open_flow_source(url: str) -> Any:
+    from drivers.px4flow_mavlink import Px4FlowMavlinkSource
+
+    def clock() -> float:
+        import asyncio
+
+        return asyncio.get_running_loop().time()
+
+    return Px4FlowMavlinkSource(url, clock)
+
+
+__all__ = ["Components", "build_components", "open_backend", "open_flow_source", "sim_config", "math"]
