@@ -154,7 +154,7 @@ class HoverThrustEstimator:
     )
 
     def __init__(
-        self, prior_norm: float, *, tau_s: float = 3.0, signal_tau_s: float = 0.3, bound_frac: float = 0.5
+        self, prior_norm: float, *, tau_s: float = 1.5, signal_tau_s: float = 0.3, bound_frac: float = 0.5
     ):
         if not 0.05 <= prior_norm <= 0.95:
             raise ConfigError(

@@ -410,6 +410,10 @@ class AsctecVehicle:
         nominal = self.config.vehicle
         self._mass_nom_kg = nominal.mass_kg
         self._full_thrust_n = nominal.max_total_thrust_n()
+        true = self.config.true_vehicle()
+        # the command (in nominal newtons, as the plant's firmware takes it) that holds the true
+        # vehicle in hover: what an experienced pilot's throttle stick sits at
+        self._pilot_hover_n = true.mass_kg * G_M_S2 * nominal.thrust_coeff_n_s2 / true.thrust_coeff_n_s2
         self.path: str | None = None
 
         self._port: _PacedPort | None = None
@@ -795,8 +799,8 @@ class AsctecVehicle:
             self._z_hold_m += EMERGENCY_DESCENT_M_S * dt
         if not in_charge_thrust or not flying:
             self._z_hold_m = z
-            # bumpless takeover: integrator holds what is being flown now
-            self._pilot_iz = (self._last_thrust_n / self._mass_nom_kg - G_M_S2) / PILOT_KI_1_S3
+            # the pilot's throttle starts from the vehicle's hover throttle when taking over
+            self._pilot_iz = (self._pilot_hover_n / self._mass_nom_kg - G_M_S2) / PILOT_KI_1_S3
             self._pilot_in_charge_thrust = False
         else:
             self._pilot_in_charge_thrust = True

@@ -90,6 +90,7 @@ class SimBackend:
         self.seed = seed
         self.command_level = command_level
         self.realtime = realtime
+        self.lockstep_pacing = True
         self.sim = Simulation(config, np.random.default_rng(seed))
         self.imu: Latest[ImuSample] = Latest()
         self.flow: Latest[FlowSample] = Latest()
@@ -157,11 +158,14 @@ class SimBackend:
         if not self.realtime:
             # Lockstep time jumps straight to the next timer: wake at the IMU rate so samples
             # are published (and the estimator runs) at sensor rate even when no fast loop runs.
+            # A runtime whose own fast loop already ticks at that rate turns this off.
             loop = asyncio.get_running_loop()
             period = 1.0 / self.config.sensors.imu_rate_hz
             k = 0
             t0 = loop.time()
             while not self._closed:
+                if not self.lockstep_pacing:
+                    await asyncio.Event().wait()
                 k += 1
                 delay = t0 + k * period - loop.time()
                 await asyncio.sleep(delay if delay > 0 else 0)

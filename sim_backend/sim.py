@@ -238,6 +238,8 @@ class Simulation:
         P[P_SONAR_BELOW] = sp.sonar_below_min_reading_m
         P[P_BAT_NOISE] = sp.battery_noise_v
         self._P = P
+        self._wmin = float(true.rotor_speed_min_rad_s)  # plain floats: command_motors is per tick
+        self._wmax = float(true.rotor_speed_max_rad_s)
 
         nom = config.vehicle
         self._FP = fc_params(
@@ -413,7 +415,7 @@ class Simulation:
         if len(w) != 4 or not all(math.isfinite(c) for c in w):
             self._rejected += 1
             return
-        lo, hi = self._P[P_WMIN], self._P[P_WMAX]
+        lo, hi = self._wmin, self._wmax
         self._S[S_CMD : S_CMD + 4] = [min(hi, max(lo, c)) for c in w]
         self._I[I_MODE] = MODE_MOTOR
 

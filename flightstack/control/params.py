@@ -12,17 +12,21 @@ Parameter sets (``PARAM_SETS``, ``get_params``):
       The position loop of the paper outputs its tilt reference in degrees; the physical nominal
       1/g = 0.102 rad/(m/s^2) with the same (lambda, k, T) gives an unstable cascade, the degree
       reading gives the measured Case III(a) peak (about 0.58 m for 8 deg).
-    - z: lambda 1, k 1, T 0.045 s (Table 2) with **b_z = 0.0675 kg = m/10** (our choice). Table 2's
+    - z: lambda 1, k 1, T 0.045 s (Table 2) with **b_z = 0.1 kg** (our choice). Table 2's
       ``b_z = 0.001`` is in AscTec thrust-command units whose scale the paper does not give. Read
       literally in SI (b_z = m = 0.675 kg) the loop is stiff (PID-equivalent 45/22/24 per kg) and,
       with the PX4FLOW sonar at about 10 Hz and z_dot from its finite difference, it diverges in
       the model check. Read as a fraction of full collective (0.001 x 24 N = 0.024 kg) it is stable
-      but barely damped (poles -0.16 +- 1.19j: 14 s to settle within 1 cm after a 0.2 m offset).
-      b_z = m/10 keeps the paper's (lambda, k, T) and places the poles at -0.88 +- 1.61j, -0.66
-      (damping 0.48), about the best-damped loop of that family at a 10 Hz sonar: 1 cm settling
-      in about 5 s, true z RMSE about 3 mm with 5 mm sonar noise (full cascade, nonlinear model,
-      ``tests/unit/control/test_control_cases.py``, which checks all three readings). Like x and
-      y, it sits far below the physical nominal: the paper scales its high-gain UDE terms down.
+      but barely damped (poles -0.16 +- 1.19j: about 14 s to settle within 1 cm after a 0.2 m
+      offset). b_z = 0.1 kg keeps the paper's (lambda, k, T) and places the poles at
+      -1.45 +- 1.62j, -0.70 (damping 0.67): in the model check (10 Hz sonar, finite-difference
+      z_dot, 5 mm noise) 1 cm settling in about 5 s and a true z RMSE of about 3 mm. Larger b_z
+      runs into the sonar's delay: with the ``paper`` estimator's filtered z_dot on the simulator,
+      0.135 kg settles slowly and 0.2 kg diverges, while 0.1 kg also lifts a 10 % heavy, 10 %
+      under-powered vehicle off within the 2.3 s take-off (0.0675 kg: late, with a 3 cm
+      overshoot). Like x and y, it sits far below the physical nominal (m = 0.675 kg): the paper
+      scales its high-gain UDE terms down the same way.
+      ``tests/unit/control/test_control_cases.py`` checks it against the two literal readings.
     - limits: tilt 30 deg; thrust 1..20 N (full collective about 24 N: the rest is headroom for
       roll/pitch differential); torque roll/pitch 0.5625 N m (the paper: 0.225 N m is 40 % of the
       maximum), yaw 0.10 N m (about what the rotors give at hover without changing thrust).
@@ -298,8 +302,8 @@ def _axis(ude: UdeAxisParams, pid: PidAxisParams | None = None) -> AxisParams:
 _PAPER_ROLL = UdeAxisParams(lambda_per_s=1.0, k_per_s=10.0, T_s=0.016, b=0.0067)
 _PAPER_YAW = UdeAxisParams(lambda_per_s=1.0, k_per_s=10.0, T_s=0.020, b=0.020)
 _PAPER_XY = UdeAxisParams(lambda_per_s=1.0, k_per_s=1.0, T_s=0.013, b=0.1 * DEG_TO_RAD)
-# Our altitude choice: b_z = m/10 (module docstring, tests/unit/control/test_control_cases.py).
-_PAPER_Z = UdeAxisParams(lambda_per_s=1.0, k_per_s=1.0, T_s=0.045, b=0.1 * NOMINAL_HUMMINGBIRD.mass_kg)
+# Our altitude choice: b_z = 0.1 kg (module docstring, tests/unit/control/test_control_cases.py).
+_PAPER_Z = UdeAxisParams(lambda_per_s=1.0, k_per_s=1.0, T_s=0.045, b=0.1)
 
 _PAPER = ControlParams(
     roll=_axis(_PAPER_ROLL),

@@ -235,6 +235,7 @@ class Estimator:
         self._flow_reject_quality = False  # why the latest sample was rejected
         self._flow_quality = 0
         self._gbx = self._gby = 0.0  # flow-gyro bias estimate, rad/s
+        self._gb_n = 0
         self._flow_consec_gated = 0
         self._flow_prev_end: tuple[float, tuple[float, ...]] | None = None
 
@@ -398,10 +399,14 @@ class Estimator:
         # Flow is usable in the air above the height where it can be scaled; it is required (for
         # health) only above the sonar dead zone: near the floor the lens is out of focus and low
         # quality is expected, as the below-minimum sonar is (both bounded by dead_zone_max_s).
+        # Near the floor flow is scaled by the bridged height: the fused one (accelerometer) is
+        # good to a few cm; paper's thrust model can be off by the sonar's whole 0.3 m minimum at
+        # the first lift-off of a vehicle heavier than nominal, but skipping flow there loses the
+        # lift-off's sideways motion altogether, which measured worse on the simulator.
         h_now = self._height()
+        in_dz = self._dz_active and h_now < self._dz_top_m
         needed = not self._on_ground and self._height_known and h_now >= p.flow_min_height_m
-        if not needed or (self._dz_active and h_now < self._dz_top_m
-                          and t - self._t_dz_start <= p.dead_zone_max_s):
+        if not needed or (in_dz and t - self._t_dz_start <= p.dead_zone_max_s):
             self._t_flow_ok = t
         interval_ok = p.flow_min_interval_s <= dt <= p.flow_max_interval_s
         if interval_ok and not self._gyro_from_imu and self._bias_ref != "none":
@@ -728,8 +733,8 @@ class Estimator:
     def _track_gyro_bias(self, t: float, dt: float, gx: float, gy: float) -> tuple[float, float]:
         """Update the flow-gyro bias and return the bias-corrected gyro integrals (rad)."""
         p = self.params
-        if self._on_ground:
-            rx = ry = 0.0  # vehicle at rest: the gyro mean is its bias
+        if self._on_ground or self._bias_ref == "highpass":
+            rx = ry = 0.0  # at rest (or assumed so on average): the gyro mean is its bias
         elif self._bias_ref == "attitude":
             e_end = self._at(t)
             t_start = t - dt
@@ -754,9 +759,12 @@ class Estimator:
         else:
             e_mid = self._at(t - 0.5 * dt)
             rx, ry = e_mid[4] * dt, e_mid[5] * dt
+        # a running mean until the filter's memory is full, then exponential forgetting: the
+        # bias is known after the first seconds on the ground instead of after several tau
+        self._gb_n += 1
         alpha = dt / p.flow_gyro_bias_tau_s
-        if alpha > 1.0:
-            alpha = 1.0
+        if alpha < 1.0 / self._gb_n:
+            alpha = 1.0 / self._gb_n
         inv_dt = 1.0 / dt
         self._gbx += alpha * ((gx - rx) * inv_dt - self._gbx)
         self._gby += alpha * ((gy - ry) * inv_dt - self._gby)

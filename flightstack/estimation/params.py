@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from flightstack.core.errors import ConfigError
 
 MODES = ("paper", "fused")
-GYRO_BIAS_REFS = ("none", "attitude", "imu_rate")
+GYRO_BIAS_REFS = ("none", "highpass", "attitude", "imu_rate")
 FLOW_GYRO_SOURCES = ("sensor", "imu")
 
 # Standard gravity; the simulator and the controllers use the same value.
@@ -80,11 +80,14 @@ class EstimatorParams:
         ``"sensor"``: compensate rotation with the flow camera's own gyro (PX4FLOW);
         ``"imu"``: with the vehicle IMU rates (a flow sensor without a gyro).
     flow_gyro_bias_ref : str or None
-        How the flow-gyro bias is tracked: ``"none"``; ``"attitude"`` (against the increments of
-        the vehicle's drift-free roll/pitch estimate, robust to a biased IMU gyro);
-        ``"imu_rate"`` (against the IMU rates, as EKF2's 0.99/0.01 filter). On the ground the
-        gyro's mean is its bias in every case except ``"none"``. None: ``"none"`` in ``paper``
-        mode (the paper used the camera's own compensation), ``"attitude"`` in ``fused``.
+        How the flow-gyro bias is tracked: ``"none"``; ``"highpass"`` (the camera firmware's own
+        "offset elimination", PX4-Flow ``gyro.c``: the gyro's long-term mean is taken as its
+        offset, i.e. the mean body rate is assumed zero); ``"attitude"`` (against the increments
+        of the vehicle's drift-free roll/pitch estimate, which holds in any manoeuvre and is
+        robust to a biased IMU gyro); ``"imu_rate"`` (against the IMU rates, as EKF2's 0.99/0.01
+        filter). On the ground the gyro's mean is its bias in every case except ``"none"``.
+        None: ``"highpass"`` in ``paper`` mode (what the paper's camera did), ``"attitude"`` in
+        ``fused``.
     flow_gyro_bias_tau_s : float
         Time constant of the flow-gyro bias tracking filter.
     acc_noise_m_s2 : float
@@ -176,7 +179,7 @@ class EstimatorParams:
             )
         if self.flow_gyro_bias_ref is None:
             # frozen dataclass: resolve the mode default once, so the field reads back resolved
-            object.__setattr__(self, "flow_gyro_bias_ref", "none" if self.mode == "paper" else "attitude")
+            object.__setattr__(self, "flow_gyro_bias_ref", "highpass" if self.mode == "paper" else "attitude")
         elif self.flow_gyro_bias_ref not in GYRO_BIAS_REFS:
             raise ConfigError(
                 f"must be one of {GYRO_BIAS_REFS} or None, got {self.flow_gyro_bias_ref!r}",

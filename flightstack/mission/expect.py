@@ -16,7 +16,8 @@ What is checked (docs/missions.md "expect"):
   maximum error is compared by magnitude (the report's ``avme_*``);
 - disturbances: ``peak_m`` (by magnitude) within ``[min_peak_m, max_peak_m]`` and
   ``recovery_s`` at most ``max_recovery_s`` (a disturbance that never recovered fails);
-- events: an event row with that name, whose detail contains the word, inside the window.
+- events: an event row with that name, whose detail contains the text as a whole word
+  (``detail: "->hold"`` matches the mode change ``mission->hold: ...``), inside the window.
 A figure the report does not have (null, NaN, missing) fails the limit that needs it.
 """
 
@@ -139,7 +140,11 @@ def _failsafe_name(detail: str) -> str:
 
 
 def _word_in(word: str, text: str) -> bool:
-    return re.search(r"(?<![A-Za-z0-9_])" + re.escape(word) + r"(?![A-Za-z0-9_])", text) is not None
+    """``word`` occurs in ``text`` and is not part of a longer name (``manual`` is not in
+    ``manual_hold``); ``->manual`` matches ``mission->manual: pilot``."""
+    pre = r"(?<![A-Za-z0-9_])" if word[:1].isalnum() or word[:1] == "_" else ""
+    post = r"(?![A-Za-z0-9_])" if word[-1:].isalnum() or word[-1:] == "_" else ""
+    return re.search(pre + re.escape(word) + post, text) is not None
 
 
 def evaluate(

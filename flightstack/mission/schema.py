@@ -23,6 +23,7 @@ import math
 import re
 from pathlib import Path
 from types import MappingProxyType
+from typing import Any
 
 from flightstack.core.disturbances import INJECTION_POINTS, Disturbance
 from flightstack.core.errors import ConfigError
@@ -73,26 +74,37 @@ from flightstack.mission.trajectory import (
 )
 from flightstack.mission.yamlsafe import Mapping, Value, key_lines, read_document
 
-__all__ = ["load_mission", "parse_mission", "MissionSpec", "nominal_trajectory"]
+__all__ = ["load_mission", "parse_mission", "MissionSpec", "nominal_trajectory", "KEYS", "SEGMENT_KEYS"]
 
 NAME_RE = re.compile(r"[A-Za-z0-9_.\-]+")
+DETAIL_RE = re.compile(r"[A-Za-z0-9_.:>\- ]*[A-Za-z0-9_]")  # event detail text to look for
 OVERRIDE_RE = re.compile(r"(x|y|z|roll|pitch|yaw)\.[a-z][a-z0-9_]*")
-TOP_KEYS = (
-    "name",
-    "description",
-    "vehicle",
-    "sensors",
-    "controller",
-    "estimator",
-    "segments",
-    "disturbances",
-    "geofence",
-    "expect",
-    "pilot",
-    "faults",
-    "sim",
-    "seed",
-)
+_LIMIT_KEYS = ("rmse_m", "max_error_m", "rmse_true_m", "max_error_true_m", "rmse_deg", "max_error_deg")
+# Every mapping of the schema and the keys it admits (docs/missions.md documents each one; a
+# test checks that it does). Segment options are in SEGMENT_KEYS.
+KEYS: dict[str, tuple[str, ...]] = {
+    "mission": ("name", "description", "vehicle", "sensors", "controller", "estimator", "segments",
+                "disturbances", "geofence", "expect", "pilot", "faults", "sim", "seed"),
+    "controller": ("position", "attitude", "params", "feedforward", "overrides"),
+    "estimator": ("mode", "source"),
+    "geofence": ("x_m", "y_m", "radius_m", "max_altitude_m"),
+    "point": ("x_m", "y_m", "z_m", "altitude_m", "yaw_deg"),
+    "centre": ("x_m", "y_m"),
+    "disturbances": ("name", "point", "kind", "start_s", "end_s", "frequency_hz", "phase_deg")
+    + tuple(f"{q}_{u}" for q in ("magnitude", "amplitude") for u in ("deg", "nm", "n")),
+    "pilot": ("t_s", "action", "roll_norm", "pitch_norm", "yaw_norm", "throttle_norm"),
+    "faults": ("name", "start_s", "end_s"),
+    "expect": ("no_failsafe", "failsafe", "window_s", "limits", "disturbances", "events") + _LIMIT_KEYS,
+    "expect.limits": ("window_s",) + _LIMIT_KEYS,
+    "expect.disturbances": ("name", "min_peak_m", "max_peak_m", "max_recovery_s"),
+    "expect.events": ("event", "detail", "window_s"),
+    "expect.axes_m": ("x", "y", "z"),
+    "expect.axes_deg": ("roll", "pitch", "yaw"),
+    "sim": ("wind_ned_m_s", "gust_sigma_m_s", "mismatch", "ground_texture_norm", "lighting_norm",
+            "payload_change", "battery_sag"),
+    "sim.mismatch": ("mass_frac", "inertia_frac", "thrust_constant_frac"),
+    "sim.payload_change": ("t_s", "mass_kg"),
+}  # fmt: skip
 MAX_SEGMENTS = 1000
 MAX_LIST = 1000
 SAMPLE_DT_S = 0.02  # the whole-trajectory check samples at 50 Hz
@@ -130,14 +142,14 @@ def nominal_trajectory(
 # ============================================================================ small readers
 
 
-def _opt_num(m: Mapping, key: str, default: float | None = None, **bounds: object) -> float | None:
+def _opt_num(m: Mapping, key: str, default: float | None = None, **bounds: Any) -> float | None:
     v = m.get(key)
-    return default if v is None else v.number(**bounds)  # type: ignore[arg-type]
+    return default if v is None else v.number(**bounds)
 
 
-def _num(m: Mapping, key: str, default: float, **bounds: object) -> float:
+def _num(m: Mapping, key: str, default: float, **bounds: Any) -> float:
     v = m.get(key)
-    return default if v is None else v.number(**bounds)  # type: ignore[arg-type]
+    return default if v is None else v.number(**bounds)
 
 
 def _opt_str(m: Mapping, key: str, default: str, choices: tuple[str, ...] | None = None) -> str:
@@ -170,7 +182,7 @@ def _window(v: Value, duration_s: float) -> Window:
 def _geofence(v: Value | None) -> Geofence:
     if v is None:
         return Geofence()
-    m = v.mapping(("x_m", "y_m", "radius_m", "max_altitude_m"), "fence limits")
+    m = v.mapping(KEYS["geofence"], "fence limits")
     alt = _num(
         m,
         "max_altitude_m",
@@ -254,7 +266,7 @@ def _accel(m: Mapping) -> float:
 
 
 def _point(v: Value, fence: Geofence, *, allow_yaw: bool) -> Point:
-    keys = ("x_m", "y_m", "z_m", "altitude_m") + (("yaw_deg",) if allow_yaw else ())
+    keys = KEYS["point"] if allow_yaw else tuple(k for k in KEYS["point"] if k != "yaw_deg")
     m = v.mapping(keys, "point coordinates")
     x = m.require("x_m").number(lo=-L.MAX_FENCE_EXTENT_M, hi=L.MAX_FENCE_EXTENT_M, unit="m")
     y = m.require("y_m").number(lo=-L.MAX_FENCE_EXTENT_M, hi=L.MAX_FENCE_EXTENT_M, unit="m")
@@ -264,7 +276,7 @@ def _point(v: Value, fence: Geofence, *, allow_yaw: bool) -> Point:
     )
 
 
-_SEGMENT_KEYS: dict[str, tuple[str, ...]] = {
+SEGMENT_KEYS: dict[str, tuple[str, ...]] = {
     "takeoff": ("name", "altitude_m", "z_m", "climb_speed_m_s", "accel_m_s2"),
     "hover": ("name", "duration_s", "yaw_deg"),
     "goto": ("name", "x_m", "y_m", "z_m", "altitude_m", "speed_m_s", "duration_s", "yaw_deg", "accel_m_s2"),
@@ -306,7 +318,7 @@ def _centre(m: Mapping, fence: Geofence) -> tuple[float, float]:
     v = m.get("centre")
     if v is None:
         return 0.0, 0.0
-    c = v.mapping(("x_m", "y_m"), "centre coordinates")
+    c = v.mapping(KEYS["centre"], "centre coordinates")
     x = _num(c, "x_m", 0.0, lo=-L.MAX_FENCE_EXTENT_M, hi=L.MAX_FENCE_EXTENT_M, unit="m")
     y = _num(c, "y_m", 0.0, lo=-L.MAX_FENCE_EXTENT_M, hi=L.MAX_FENCE_EXTENT_M, unit="m")
     return x, y
@@ -350,7 +362,7 @@ def _segment(v: Value, fence: Geofence) -> tuple[Segment, Value]:
     line = (body or v).line
     if body is None:
         return (HoverSegment(line=line) if kind == "hover" else LandSegment(line=line)), v
-    m = body.mapping(_SEGMENT_KEYS[kind], f"{kind} options")
+    m = body.mapping(SEGMENT_KEYS[kind], f"{kind} options")
     name = _name(m)
     if kind == "takeoff":
         z = _z(m, fence, required=True)
@@ -566,7 +578,7 @@ def _blame(seg_value: Value, kind: str, role: str) -> Value:
         candidates = ("approach_speed_m_s",) if role == "approach" else _SPEED_BLAME.get(kind, ())
         for key in candidates:
             if key in node_keys:
-                return seg_value.mapping(_SEGMENT_KEYS[kind]).require(key)
+                return seg_value.mapping(SEGMENT_KEYS[kind]).require(key)
     return seg_value
 
 
@@ -633,9 +645,6 @@ _POINT_UNIT = {
 }
 _UNIT_LIMIT = {"deg": L.MAX_DIST_ANGLE_DEG, "nm": L.MAX_DIST_TORQUE_NM, "n": L.MAX_DIST_FORCE_N}
 _UNIT_TEXT = {"deg": "deg", "nm": "N m", "n": "N"}
-_DIST_KEYS = ("name", "point", "kind", "start_s", "end_s", "frequency_hz", "phase_deg") + tuple(
-    f"{q}_{u}" for q in ("magnitude", "amplitude") for u in ("deg", "nm", "n")
-)
 
 
 def _disturbances(v: Value | None, duration_s: float) -> tuple[Disturbance, ...]:
@@ -644,7 +653,7 @@ def _disturbances(v: Value | None, duration_s: float) -> tuple[Disturbance, ...]
     out: list[Disturbance] = []
     names: set[str] = set()
     for i, item in enumerate(v.sequence(max_len=MAX_LIST)):
-        m = item.mapping(_DIST_KEYS, "disturbance keys")
+        m = item.mapping(KEYS["disturbances"], "disturbance keys")
         point = m.require("point", f"one of {', '.join(INJECTION_POINTS)}").string(INJECTION_POINTS)
         kind = m.require("kind", "step or sinusoid").string(("step", "sinusoid"))
         unit = _POINT_UNIT[point]
@@ -710,9 +719,7 @@ def _pilot(v: Value | None, duration_s: float) -> tuple[PilotEvent, ...]:
     overridden = False
     last_t = 0.0
     for item in v.sequence(max_len=MAX_LIST):
-        m = item.mapping(
-            ("t_s", "action", "roll_norm", "pitch_norm", "yaw_norm", "throttle_norm"), "pilot event"
-        )
+        m = item.mapping(KEYS["pilot"], "pilot event")
         tv = m.require("t_s")
         t = tv.number(lo=0.0, hi=L.MAX_MISSION_DURATION_S, unit="s")
         if t < last_t:
@@ -754,7 +761,7 @@ def _faults(v: Value | None, duration_s: float) -> tuple[FaultSpec, ...]:
         return ()
     out: list[FaultSpec] = []
     for item in v.sequence(max_len=MAX_LIST):
-        m = item.mapping(("name", "start_s", "end_s"), "fault keys")
+        m = item.mapping(KEYS["faults"], "fault keys")
         name = m.require("name", ", ".join(FAULT_NAMES)).string(FAULT_NAMES)
         sv = m.require("start_s")
         start = sv.number(lo=0.0, hi=L.MAX_MISSION_DURATION_S, unit="s")
@@ -775,13 +782,11 @@ def _faults(v: Value | None, duration_s: float) -> tuple[FaultSpec, ...]:
 
 # ============================================================================ expectations
 
-_LIMIT_KEYS = ("rmse_m", "max_error_m", "rmse_true_m", "max_error_true_m", "rmse_deg", "max_error_deg")
-
 
 def _axis_limits(v: Value | None) -> AxisLimits | None:
     if v is None:
         return None
-    m = v.mapping(("x", "y", "z"), "per-axis limits [m]")
+    m = v.mapping(KEYS["expect.axes_m"], "per-axis limits [m]")
     if not m.values:
         raise v.error("give a limit for at least one of x, y, z")
     b = {"lo": 0.0, "lo_open": True, "hi": L.MAX_FENCE_EXTENT_M, "unit": "m"}
@@ -793,7 +798,7 @@ def _axis_limits(v: Value | None) -> AxisLimits | None:
 def _att_limits(v: Value | None) -> AttitudeLimits | None:
     if v is None:
         return None
-    m = v.mapping(("roll", "pitch", "yaw"), "per-axis limits [deg]")
+    m = v.mapping(KEYS["expect.axes_deg"], "per-axis limits [deg]")
     if not m.values:
         raise v.error("give a limit for at least one of roll, pitch, yaw")
 
@@ -821,7 +826,7 @@ def _expect(v: Value | None, duration_s: float, disturbances: tuple[Disturbance,
     if v is None:
         return Expectations()
     m = v.mapping(
-        ("no_failsafe", "failsafe", "window_s", "limits", "disturbances", "events") + _LIMIT_KEYS,
+        KEYS["expect"],
         "expectations",
     )
     fs_v = m.get("failsafe")
@@ -840,7 +845,7 @@ def _expect(v: Value | None, duration_s: float, disturbances: tuple[Disturbance,
     lv = m.get("limits")
     if lv is not None:
         for item in lv.sequence(min_len=1, max_len=MAX_LIST):
-            im = item.mapping(("window_s",) + _LIMIT_KEYS, "windowed limits")
+            im = item.mapping(KEYS["expect.limits"], "windowed limits")
             if not any(k in im for k in _LIMIT_KEYS):
                 raise item.error(f"give at least one of {', '.join(_LIMIT_KEYS)}")
             iw = im.get("window_s")
@@ -850,7 +855,7 @@ def _expect(v: Value | None, duration_s: float, disturbances: tuple[Disturbance,
     if dv is not None:
         known = {d.name for d in disturbances}
         for item in dv.sequence(min_len=1, max_len=MAX_LIST):
-            dm = item.mapping(("name", "min_peak_m", "max_peak_m", "max_recovery_s"), "disturbance limits")
+            dm = item.mapping(KEYS["expect.disturbances"], "disturbance limits")
             nv = dm.get("name")
             dname = None if nv is None else nv.string(pattern=NAME_RE, max_len=64)
             if nv is not None and dname not in known:
@@ -879,10 +884,10 @@ def _expect(v: Value | None, duration_s: float, disturbances: tuple[Disturbance,
     ev = m.get("events")
     if ev is not None:
         for item in ev.sequence(min_len=1, max_len=MAX_LIST):
-            em = item.mapping(("event", "detail", "window_s"), "event expectation")
+            em = item.mapping(KEYS["expect.events"], "event expectation")
             name = em.require("event").string(pattern=NAME_RE, max_len=64)
             det_v = em.get("detail")
-            detail = None if det_v is None else det_v.string(pattern=NAME_RE, max_len=64)
+            detail = None if det_v is None else det_v.string(pattern=DETAIL_RE, max_len=64)
             ew = em.get("window_s")
             events.append(
                 EventExpectation(
@@ -908,18 +913,7 @@ def _expect(v: Value | None, duration_s: float, disturbances: tuple[Disturbance,
 def _sim(v: Value | None, duration_s: float) -> SimSpec:
     if v is None:
         return SimSpec()
-    m = v.mapping(
-        (
-            "wind_ned_m_s",
-            "gust_sigma_m_s",
-            "mismatch",
-            "ground_texture_norm",
-            "lighting_norm",
-            "payload_change",
-            "battery_sag",
-        ),
-        "simulator settings",
-    )
+    m = v.mapping(KEYS["sim"], "simulator settings")
     wind = None
     wv = m.get("wind_ned_m_s")
     if wv is not None:
@@ -928,7 +922,7 @@ def _sim(v: Value | None, duration_s: float) -> SimSpec:
     mismatch = None
     mv = m.get("mismatch")
     if mv is not None:
-        mm = mv.mapping(("mass_frac", "inertia_frac", "thrust_constant_frac"), "mismatch fractions")
+        mm = mv.mapping(KEYS["sim.mismatch"], "mismatch fractions")
         b = {"lo": -L.MAX_MISMATCH_FRAC, "hi": L.MAX_MISMATCH_FRAC}
         mismatch = MismatchSpec(
             mass_frac=_opt_num(mm, "mass_frac", None, **b),
@@ -938,7 +932,7 @@ def _sim(v: Value | None, duration_s: float) -> SimSpec:
     payload = None
     pv = m.get("payload_change")
     if pv is not None:
-        pm = pv.mapping(("t_s", "mass_kg"), "payload change")
+        pm = pv.mapping(KEYS["sim.payload_change"], "payload change")
         tv = pm.require("t_s")
         t = tv.number(lo=0.0, hi=L.MAX_MISSION_DURATION_S, unit="s")
         if t >= duration_s:
@@ -961,7 +955,7 @@ def _sim(v: Value | None, duration_s: float) -> SimSpec:
 def _controller(v: Value | None) -> ControllerSpec:
     if v is None:
         return ControllerSpec()
-    m = v.mapping(("position", "attitude", "params", "feedforward", "overrides"), "controller settings")
+    m = v.mapping(KEYS["controller"], "controller settings")
     overrides: dict[str, float] = {}
     ov = m.get("overrides")
     if ov is not None:
@@ -985,7 +979,7 @@ def _controller(v: Value | None) -> ControllerSpec:
 def _estimator(v: Value | None) -> EstimatorSpec:
     if v is None:
         return EstimatorSpec()
-    m = v.mapping(("mode", "source"), "estimator settings")
+    m = v.mapping(KEYS["estimator"], "estimator settings")
     return EstimatorSpec(
         mode=_opt_str(m, "mode", "fused", ESTIMATOR_MODES), source=_opt_str(m, "source", "backend")
     )
@@ -996,7 +990,7 @@ def _estimator(v: Value | None) -> EstimatorSpec:
 
 def parse_mission(root: Value) -> MissionSpec:
     """Validate a parsed document (see :func:`load_mission`)."""
-    m = root.mapping(TOP_KEYS, "mission keys")
+    m = root.mapping(KEYS["mission"], "mission keys")
     nv = m.require("name", "a short mission name")
     name = nv.string(max_len=100)
     if not name.strip():

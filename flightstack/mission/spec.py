@@ -19,7 +19,6 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import ClassVar
 
 from flightstack.core.disturbances import Disturbance
 from flightstack.core.errors import ConfigError
@@ -136,9 +135,9 @@ class Point:
 class TakeoffSegment:
     """Climb vertically from the ground (z = 0) through the sonar dead zone to ``z_m``."""
 
-    kind: ClassVar[str] = "takeoff"
+    kind: str = field(default="takeoff", init=False)
     name: str = ""
-    line: int = 0
+    line: int = field(default=0, compare=False)  # source line (metadata)
     z_m: float = -0.7
     climb_speed_m_s: float = L.DEFAULT_CLIMB_SPEED_M_S
     accel_m_s2: float = L.DEFAULT_ACCEL_M_S2
@@ -153,9 +152,9 @@ class TakeoffSegment:
 class HoverSegment:
     """Hold the current position for ``duration_s`` (turning to ``yaw_rad`` if given)."""
 
-    kind: ClassVar[str] = "hover"
+    kind: str = field(default="hover", init=False)
     name: str = ""
-    line: int = 0
+    line: int = field(default=0, compare=False)  # source line (metadata)
     duration_s: float = 1.0
     yaw_rad: float | None = None
 
@@ -172,9 +171,9 @@ class GotoSegment:
     ``duration_s`` (a minimum-jerk move of that duration) is set.
     """
 
-    kind: ClassVar[str] = "goto"
+    kind: str = field(default="goto", init=False)
     name: str = ""
-    line: int = 0
+    line: int = field(default=0, compare=False)  # source line (metadata)
     x_m: float | None = None
     y_m: float | None = None
     z_m: float | None = None
@@ -194,9 +193,9 @@ class GotoSegment:
 class WaypointsSegment:
     """Fly through ``points`` in order, coming to rest (and dwelling ``dwell_s``) at each."""
 
-    kind: ClassVar[str] = "waypoints"
+    kind: str = field(default="waypoints", init=False)
     name: str = ""
-    line: int = 0
+    line: int = field(default=0, compare=False)  # source line (metadata)
     points: tuple[Point, ...] = ()
     speed_m_s: float = L.DEFAULT_SPEED_M_S
     dwell_s: float = 0.0
@@ -214,9 +213,9 @@ class WaypointsSegment:
 class LineSegment:
     """Fly from ``start`` to ``end`` at ``speed_m_s`` (approaching ``start`` first if needed)."""
 
-    kind: ClassVar[str] = "line"
+    kind: str = field(default="line", init=False)
     name: str = ""
-    line: int = 0
+    line: int = field(default=0, compare=False)  # source line (metadata)
     start: Point
     end: Point
     speed_m_s: float = L.DEFAULT_SPEED_M_S
@@ -239,9 +238,9 @@ class CircleSegment:
     smoothly within the laps, and the approach to the entry point is planned automatically.
     """
 
-    kind: ClassVar[str] = "circle"
+    kind: str = field(default="circle", init=False)
     name: str = ""
-    line: int = 0
+    line: int = field(default=0, compare=False)  # source line (metadata)
     centre_x_m: float = 0.0
     centre_y_m: float = 0.0
     z_m: float | None = None
@@ -270,9 +269,9 @@ class FigureEightSegment:
     ``period_s`` once up to speed, ``laps`` figures in all, starting and ending at the centre.
     """
 
-    kind: ClassVar[str] = "figure_eight"
+    kind: str = field(default="figure_eight", init=False)
     name: str = ""
-    line: int = 0
+    line: int = field(default=0, compare=False)  # source line (metadata)
     centre_x_m: float = 0.0
     centre_y_m: float = 0.0
     z_m: float | None = None
@@ -294,9 +293,9 @@ class FigureEightSegment:
 class LandSegment:
     """Descend vertically through the sonar dead zone; touchdown ends the mission."""
 
-    kind: ClassVar[str] = "land"
+    kind: str = field(default="land", init=False)
     name: str = ""
-    line: int = 0
+    line: int = field(default=0, compare=False)  # source line (metadata)
     descent_speed_m_s: float = L.DEFAULT_DESCENT_SPEED_M_S
     accel_m_s2: float = L.DEFAULT_ACCEL_M_S2
     touchdown_thrust_frac: float = L.TOUCHDOWN_THRUST_FRAC
@@ -410,7 +409,7 @@ class TrackingLimits:
     max_error_true_m: AxisLimits | None = None
     rmse_att: AttitudeLimits | None = None
     max_error_att: AttitudeLimits | None = None
-    line: int = 0
+    line: int = field(default=0, compare=False)  # source line (metadata)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -421,18 +420,19 @@ class DisturbanceLimits:
     min_peak_m: float | None = None
     max_peak_m: float | None = None
     max_recovery_s: float | None = None
-    line: int = 0
+    line: int = field(default=0, compare=False)  # source line (metadata)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class EventExpectation:
-    """An event that must appear in the log's events: ``event`` equal, ``detail`` (if given) a
-    whole word of the event's detail, at a mission time inside ``window_s`` (if given)."""
+    """An event that must appear in the log's events: ``event`` equal, ``detail`` (if given)
+    found in the event's detail as a whole word (``"->hold"`` matches ``"mission->hold: ..."``),
+    at a mission time inside ``window_s`` (if given)."""
 
     event: str
     detail: str | None = None
     window_s: Window | None = None
-    line: int = 0
+    line: int = field(default=0, compare=False)  # source line (metadata)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -449,7 +449,7 @@ class Expectations:
     limits: tuple[TrackingLimits, ...] = ()
     disturbances: tuple[DisturbanceLimits, ...] = ()
     events: tuple[EventExpectation, ...] = ()
-    line: int = 0
+    line: int = field(default=0, compare=False)  # source line (metadata)
 
 
 # ============================================================================ pilot, faults, sim
@@ -470,7 +470,7 @@ class PilotEvent:
     pitch_norm: float = 0.0
     yaw_norm: float = 0.0
     throttle_norm: float = 0.5
-    line: int = 0
+    line: int = field(default=0, compare=False)  # source line (metadata)
 
     def __post_init__(self) -> None:
         if self.action not in PILOT_ACTIONS:
@@ -485,7 +485,7 @@ class FaultSpec:
     name: str
     start_s: float
     end_s: float = math.inf
-    line: int = 0
+    line: int = field(default=0, compare=False)  # source line (metadata)
 
     def __post_init__(self) -> None:
         if self.name not in FAULT_NAMES:
@@ -545,8 +545,8 @@ class MissionSpec:
     faults: tuple[FaultSpec, ...] = ()
     sim: SimSpec = field(default_factory=SimSpec)
     seed: int | None = None
-    source: str = ""
-    locations: tuple[tuple[str, int], ...] = ()
+    source: str = field(default="", compare=False)
+    locations: tuple[tuple[str, int], ...] = field(default=(), compare=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.vehicle not in VEHICLES:

@@ -71,7 +71,7 @@ class MissionLoader(yaml.SafeLoader):
         super().__init__(stream)
         self.alias_uses = 0
 
-    def compose_node(self, parent: Any, index: Any) -> Any:  # noqa: D401 - PyYAML hook
+    def compose_node(self, parent: Any, index: Any) -> Any:  # PyYAML hook
         if self.check_event(yaml.AliasEvent):
             self.alias_uses += 1
             if self.alias_uses > MAX_ALIAS_USES:

@@ -44,10 +44,14 @@ from flightstack.core.types import (
     Reference,
     StateEstimate,
 )
+from flightstack.log.columns import EXTRA_COLUMNS, REQUIRED_COLUMNS, TRUTH_COLUMNS
 from flightstack.runtime.attitude_thread import RealtimeLoopThread
 from flightstack.runtime.stats import LoopStats
 
 log = logging.getLogger(__name__)
+
+_NONE3: tuple[None, None, None] = (None, None, None)
+_NONE9 = (None,) * 9
 
 G_M_S2 = 9.80665
 ATTITUDE_RATE_HZ = 500.0
@@ -129,6 +133,14 @@ class Flight:
         self._frozen_until_s = -math.inf
         self._att_thread: RealtimeLoopThread | None = None
         self._has_truth = backend.truth() is not None
+        self._log_truth = "x_true_m" in log_writer.columns
+        expected = len(REQUIRED_COLUMNS) + (len(TRUTH_COLUMNS) if self._log_truth else 0) + len(EXTRA_COLUMNS)
+        if tuple(log_writer.columns[: len(REQUIRED_COLUMNS)]) != REQUIRED_COLUMNS or len(log_writer.columns) != expected:
+            raise RuntimeError("flight log columns do not match the runtime's row layout")
+        self._att_used = backend.command_level is CommandLevel.MOTOR
+        # lockstep + motor level: once the 500 Hz attitude task runs, it feeds the estimator and
+        # paces the simulator itself (see _attitude_loop)
+        self._estimator_inline = False
         self._imu_seq = 0
         self._flow_seq = 0
         self._range_seq = 0
@@ -233,14 +245,31 @@ class Flight:
 
     # ------------------------------------------------------------------ estimator
     async def _estimator_loop(self) -> None:
-        est = self.c.estimator
+        """Feeds every new IMU sample (and any new flow/range) to the estimator.
+
+        With a motor-level backend in lockstep the attitude loop already wakes at the IMU rate,
+        so it calls :meth:`_estimator_feed` itself and this task only idles: one wake-up per
+        sample instead of two.
+        """
+        imu_box = self.backend.imu
+        while not self._estimator_inline:
+            await imu_box.wait_newer(self._imu_seq)
+            self._estimator_feed()
+        await asyncio.Event().wait()
+
+    def _estimator_feed(self) -> None:
         b = self.backend
-        flow_src = self.flow_source if self.flow_source is not None else b
         imu_box = b.imu
-        while True:
-            imu = await imu_box.wait_newer(self._imu_seq)
-            self._imu_seq = imu_box.seq
-            t = self.now()
+        if imu_box.seq == self._imu_seq:
+            return
+        imu = imu_box.get()
+        self._imu_seq = imu_box.seq
+        if imu is None:
+            return
+        est = self.c.estimator
+        flow_src = self.flow_source if self.flow_source is not None else b
+        t = imu.timestamp_s
+        if True:
             est.on_imu(imu)
             if flow_src.flow.seq != self._flow_seq:
                 self._flow_seq = flow_src.flow.seq
@@ -252,7 +281,7 @@ class Flight:
                 r = flow_src.range.get()
                 if r is not None:
                     est.on_range(r)
-            self.est_stats.tick(t, t, 0.0, t - imu.timestamp_s)
+            self.est_stats.tick(t, t, 0.0, 0.0)
 
     # ------------------------------------------------------------------ director
     async def _director(self, tg: asyncio.TaskGroup) -> None:
@@ -329,6 +358,9 @@ class Flight:
     async def _attitude_loop(self) -> None:
         period = 1.0 / ATTITUDE_RATE_HZ
         loop = asyncio.get_running_loop()
+        self._estimator_inline = True
+        if hasattr(self.backend, "lockstep_pacing"):
+            self.backend.lockstep_pacing = False
         t0 = loop.time()
         k = 0
         while not self._done:
@@ -374,6 +406,8 @@ class Flight:
         return MotorCommand(now_s, w)
 
     async def _attitude_step(self, now_s: float) -> None:
+        if self._estimator_inline:
+            self._estimator_feed()
         cmd = self._attitude_compute(now_s)
         if cmd is not None:
             await self.backend.send_motors(cmd)
@@ -453,6 +487,7 @@ class Flight:
         if self.max_duration_s is not None:
             deadline_total = min(deadline_total, self.max_duration_s)
         freeze_windows = c.freeze_windows
+        tick_hook = self.hooks.get("position_tick")
         was_autonomous = True
         self._autonomous = True
         while not self._done:
@@ -472,6 +507,8 @@ class Flight:
                     else:
                         await asyncio.sleep(fz[1] - mt)
                     continue
+            if tick_hook is not None:
+                tick_hook(mt)  # tests: inject a failure inside a loop task
             est = c.estimator.estimate(now)
             truth = b.truth()
             # ---- safety
@@ -582,68 +619,49 @@ class Flight:
         ude: tuple[float, float, float],
         autonomous: bool,
     ) -> None:
-        tau = self._last_tau if autonomous else (math.nan, math.nan, math.nan)
-        aude = self._last_att_ude if autonomous else (math.nan, math.nan, math.nan)
-        row: dict[str, Any] = {
-            "t_s": mt,
-            "mode": self._mode,
-            "x_ref_m": ref.x_m,
-            "y_ref_m": ref.y_m,
-            "z_ref_m": ref.z_m,
-            "yaw_ref_rad": ref.yaw_rad,
-            "x_m": est.x_m,
-            "y_m": est.y_m,
-            "z_m": est.z_m,
-            "vx_m_s": est.vx_m_s,
-            "vy_m_s": est.vy_m_s,
-            "vz_m_s": est.vz_m_s,
-            "roll_rad": est.roll_rad,
-            "pitch_rad": est.pitch_rad,
-            "yaw_rad": est.yaw_rad,
-            "roll_ref_rad": roll_ref,
-            "pitch_ref_rad": pitch_ref,
-            "thrust_n": self._thrust_n if autonomous else math.nan,
-            "tau_roll_nm": tau[0],
-            "tau_pitch_nm": tau[1],
-            "tau_yaw_nm": tau[2],
-            "ude_x_m_s2": ude[0],
-            "ude_y_m_s2": ude[1],
-            "ude_z_m_s2": ude[2],
-            "ude_roll_rad_s2": aude[0],
-            "ude_pitch_rad_s2": aude[1],
-            "ude_yaw_rad_s2": aude[2],
-            "flow_quality": est.flow_quality,
-            "range_m": est.range_m,
-            "vx_ref_m_s": ref.vx_m_s,
-            "vy_ref_m_s": ref.vy_m_s,
-            "vz_ref_m_s": ref.vz_m_s,
-            "ax_ref_m_s2": ref.ax_m_s2,
-            "ay_ref_m_s2": ref.ay_m_s2,
-            "az_ref_m_s2": ref.az_m_s2,
-            "phase": self._phase,
-            "est_healthy": 1 if est.healthy else 0,
-            "rate_x_rad_s": est.rate_x_rad_s,
-            "rate_y_rad_s": est.rate_y_rad_s,
-            "rate_z_rad_s": est.rate_z_rad_s,
-        }
+        """One CSV row, built directly in the log's column order (this runs at 100 Hz).
+
+        Commands and UDE estimates the stack did not produce this tick (not autonomous, or an
+        attitude-level backend without our attitude loop) are empty cells, not NaN."""
+        motor = autonomous and self._att_used
+        tau = self._last_tau if motor else _NONE3
+        aude = self._last_att_ude if motor else _NONE3
+        if not autonomous:
+            ude = _NONE3
+        rr = roll_ref if autonomous else None
+        pr = pitch_ref if autonomous else None
         d = self.dist
-        row["dist_roll_ref_rad"] = d.at("roll_ref", mt)
-        row["dist_pitch_ref_rad"] = d.at("pitch_ref", mt)
-        row["dist_tau_roll_nm"] = d.at("tau_roll", mt)
-        row["dist_tau_pitch_nm"] = d.at("tau_pitch", mt)
-        row["dist_tau_yaw_nm"] = d.at("tau_yaw", mt)
         bat = self.backend.battery.get()
-        row["battery_v"] = bat.voltage_v if bat else math.nan
-        row["att_loop_hz"] = self.att_stats.rate_hz()
-        row["pos_loop_hz"] = self.pos_stats.rate_hz()
-        if truth is not None:
-            row["x_true_m"], row["y_true_m"], row["z_true_m"] = truth.pos_ned_m
-            row["vx_true_m_s"], row["vy_true_m_s"], row["vz_true_m_s"] = truth.vel_ned_m_s
-            row["roll_true_rad"] = truth.roll_rad
-            row["pitch_true_rad"] = truth.pitch_rad
-            row["yaw_true_rad"] = truth.yaw_rad
-        self.logw.write_mapping(row)
+        row: list[Any] = [
+            mt, self._mode, ref.x_m, ref.y_m, ref.z_m, ref.yaw_rad,
+            est.x_m, est.y_m, est.z_m, est.vx_m_s, est.vy_m_s, est.vz_m_s,
+            est.roll_rad, est.pitch_rad, est.yaw_rad, rr, pr,
+            self._thrust_n if autonomous else None, tau[0], tau[1], tau[2],
+            ude[0], ude[1], ude[2], aude[0], aude[1], aude[2],
+            est.flow_quality, est.range_m if est.range_m == est.range_m else None,
+        ]  # fmt: skip
+        if self._log_truth:
+            if truth is not None:
+                p, v = truth.pos_ned_m, truth.vel_ned_m_s
+                row += (p[0], p[1], p[2], v[0], v[1], v[2], truth.roll_rad, truth.pitch_rad, truth.yaw_rad)
+            else:
+                row += _NONE9
+        row += (
+            ref.vx_m_s, ref.vy_m_s, ref.vz_m_s, ref.ax_m_s2, ref.ay_m_s2, ref.az_m_s2,
+            self._phase, 1 if est.healthy else 0,
+            est.rate_x_rad_s, est.rate_y_rad_s, est.rate_z_rad_s,
+            d.at("roll_ref", mt), d.at("pitch_ref", mt), d.at("tau_roll", mt), d.at("tau_pitch", mt),
+            d.at("tau_yaw", mt), self._force_at("force_x", mt), self._force_at("force_y", mt),
+            self._force_at("force_z", mt),
+            self.att_stats.rate_hz() if self._att_used else None, self.pos_stats.rate_hz(),
+            bat.voltage_v if bat else None,
+        )  # fmt: skip
+        self.logw.write_row(row)
         self.logw.maybe_flush(time.monotonic())
+
+    def _force_at(self, point: str, mt: float) -> float:
+        forces = self.c.force_disturbances
+        return forces.at(point, mt) if forces.has(point) else 0.0
 
     def _print_status(self, mt: float, ref: Reference, est: StateEstimate) -> None:
         wall = time.monotonic()

@@ -119,6 +119,7 @@ class Components:
         self.runner_holding = False
         self.runner_landing = False
         self.disturbances = DisturbanceSet(tuple(d for d in spec.disturbances if d.point not in FORCE_POINTS))
+        self.force_disturbances = DisturbanceSet(tuple(d for d in spec.disturbances if d.point in FORCE_POINTS))
         self.freeze_windows = tuple((f.start_s, f.end_s) for f in spec.faults if f.name == "loop_freeze")
         g = spec.geofence
         kind = BACKEND_KIND[uri.kind]

@@ -23,6 +23,7 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 AdvanceHook = Callable[[float], None]
+REAL_POLL_EVERY = 16  # lockstep iterations between polls of the self-pipe alone
 
 
 class LockstepDeadlock(RuntimeError):
@@ -35,6 +36,7 @@ class _VirtualSelector(selectors.BaseSelector):
     def __init__(self, clock: LockstepClock) -> None:
         self._real = selectors.DefaultSelector()
         self._clock = clock
+        self._n = 0
 
     def register(self, fileobj: Any, events: int, data: Any = None) -> selectors.SelectorKey:
         return self._real.register(fileobj, events, data)
@@ -52,7 +54,14 @@ class _VirtualSelector(selectors.BaseSelector):
         self._real.close()
 
     def select(self, timeout: float | None = None) -> list[tuple[selectors.SelectorKey, int]]:
-        ready = self._real.select(0)
+        # Poll real I/O without blocking. When only the loop's own self-pipe (signals,
+        # call_soon_threadsafe) is registered, polling every REAL_POLL_EVERY-th iteration is
+        # enough and saves a syscall per lockstep tick.
+        self._n += 1
+        if len(self._real.get_map()) > 1 or self._n % REAL_POLL_EVERY == 0 or timeout is None:
+            ready = self._real.select(0)
+        else:
+            ready = []
         if ready or timeout is not None and timeout <= 0:
             return ready
         if timeout is None:

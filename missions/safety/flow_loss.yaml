@@ -24,5 +24,5 @@ faults:
 expect:
   failsafe: estimator_unhealthy
   events:
-    - {event: mode, detail: hold, window_s: [15.0, 19.0]}
-    - {event: mode, detail: land, window_s: [15.0, 30.0]}
+    - {event: mode, detail: "->hold", window_s: [15.0, 19.0]}
+    - {event: mode, detail: "->land", window_s: [15.0, 30.0]}

@@ -34,5 +34,5 @@ pilot:
 expect:
   no_failsafe: true
   events:
-    - {event: mode, detail: manual, window_s: [20.0, 21.0]}
-    - {event: mode, detail: mission, window_s: [25.0, 40.0]}
+    - {event: mode, detail: "->manual", window_s: [20.0, 21.0]}
+    - {event: mode, detail: "->mission", window_s: [25.0, 40.0]}

@@ -4,20 +4,16 @@ from __future__ import annotations
 
 import json
 import os
-import selectors
 import signal
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import pytest
-
-REPO = Path(__file__).resolve().parents[3]
-START_TIMEOUT_S = 60.0  # first start on a fresh clone may compile the plant kernel
+from asctec_helpers import REPO, START_TIMEOUT_S, readline
 
 
 @dataclass
@@ -38,20 +34,6 @@ class Emulator:
         self.unplug()
         self.proc.wait(timeout_s)
         return json.loads(self.report_path.read_text())
-
-
-def _readline(proc: subprocess.Popen[str], timeout_s: float) -> str:
-    assert proc.stdout is not None
-    sel = selectors.DefaultSelector()
-    sel.register(proc.stdout, selectors.EVENT_READ)
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if sel.select(timeout=0.2):
-            return proc.stdout.readline().strip()
-        if proc.poll() is not None:
-            break
-    err = proc.stderr.read() if proc.stderr is not None and proc.poll() is not None else ""
-    raise RuntimeError(f"emulator did not print its pty path (rc={proc.poll()}): {err}")
 
 
 @pytest.fixture
@@ -86,7 +68,7 @@ def emulator(tmp_path: Path) -> Iterator[Any]:
         proc = subprocess.Popen(
             cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
         )
-        emu = Emulator(proc, _readline(proc, START_TIMEOUT_S), rep)
+        emu = Emulator(proc, readline(proc, START_TIMEOUT_S), rep)
         started.append(emu)
         return emu
 

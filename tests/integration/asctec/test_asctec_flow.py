@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import socket
 import time
 
 import pytest
+from asctec_helpers import free_udp_port
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -14,14 +14,8 @@ from sim_backend.config import default_sim_config
 pytestmark = pytest.mark.timeout(60)
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def test_flow_link_carries_optical_flow_rad_and_distance_sensor(emulator):
-    port = _free_udp_port()
+    port = free_udp_port()
     rx = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=250)
     rx.mav = mavlink2.MAVLink(rx, srcSystem=250)
     rx.mav.robust_parsing = True

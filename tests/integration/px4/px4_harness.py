@@ -181,9 +181,9 @@ class HoverController:
     source: Callable[[], tuple[float, float, float, float, float, float] | None]
     horizontal: bool = True
     mass_kg: float = MASS_KG
-    kz: float = 3.0
-    kvz: float = 3.0
-    kiz: float = 1.0
+    kz: float = 6.0
+    kvz: float = 4.0
+    kiz: float = 0.5  # small: the backend's hover-thrust estimate removes most of the steady error
     kxy: float = 1.2
     kvxy: float = 1.8
     iz: float = 0.0
@@ -196,8 +196,8 @@ class HoverController:
         x, y, z, vx, vy, vz = st
         self.log.append((now_s, x, y, z))
         ez = z_ref - z
-        if z < -0.1:  # integrate only in the air: on the ground (and in PX4's spool-up) it winds up
-            self.iz = max(-3.0, min(3.0, self.iz + self.kiz * ez * dt_s))
+        if z < -0.3 and abs(ez) < 0.3:  # airborne and near the setpoint only (anti-windup)
+            self.iz = max(-2.0, min(2.0, self.iz + self.kiz * ez * dt_s))
         az = self.kz * ez - self.kvz * vz + self.iz  # NED: negative = up
         roll = pitch = 0.0
         if self.horizontal:

@@ -49,7 +49,7 @@ async def test_connect_arm_hover_land_disarm_on_the_vehicles_position(
         assert t_arm < first_sp < t_mode - 0.25 < t_armcmd
         # and fly: take off to 1 m and hover
         ctrl = HoverController(vehicle_position(b))
-        await fly(b, ctrl, 7.0, takeoff_profile(-1.0))
+        await fly(b, ctrl, 9.0, takeoff_profile(-1.0))
         x, y, z = ctrl.log[-1][1:]
         assert z == pytest.approx(-1.0, abs=0.15)
         assert math.hypot(x, y) < 0.3

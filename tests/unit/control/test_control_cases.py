@@ -134,24 +134,25 @@ def _z_settle_s(t: np.ndarray, z_err: np.ndarray, tol_m: float) -> float:
 
 
 def test_paper_z_loop_is_stable_and_damped_at_a_10hz_sonar() -> None:
-    # given the z estimate from a 10 Hz sonar (5 mm noise) and z_dot by its finite difference,
-    # starting 0.2 m below the reference
+    # given the z estimate from a 10 Hz sonar and z_dot by its finite difference, starting 0.2 m
+    # below the reference: settling measured without sonar noise, RMSE with 5 mm noise
     results = {}
-    for label, b_z in (("paper m/10", None), ("0.001 x full collective", 0.024), ("SI nominal m", 0.675)):
-        over = None if b_z is None else {"z.b": b_z}
-        f = fly(get_params("paper", over), 30.0, sonar=Sonar(rate_hz=10.0, noise_m=0.005, seed=11), z0_m=-0.5)
-        late = f.t_s >= 15.0
-        rmse = float(np.sqrt(np.mean(f.z_true_m[late] ** 2)))
-        rmse_est = float(np.sqrt(np.mean(f.z_m[late] ** 2)))
-        settle = _z_settle_s(f.t_s, f.z_true_m, 0.01)
+    for label, b_z in (("paper 0.1 kg", None), ("0.001 x full collective", 0.024), ("SI nominal m", 0.675)):
+        p = get_params("paper", None if b_z is None else {"z.b": b_z})
+        clean = fly(p, 30.0, sonar=Sonar(rate_hz=10.0, noise_m=0.0), z0_m=-0.5)
+        noisy = fly(p, 30.0, sonar=Sonar(rate_hz=10.0, noise_m=0.005, seed=11), z0_m=-0.5)
+        late = noisy.t_s >= 15.0
+        rmse = float(np.sqrt(np.mean(noisy.z_true_m[late] ** 2)))
+        rmse_est = float(np.sqrt(np.mean(noisy.z_m[late] ** 2)))
+        settle = _z_settle_s(clean.t_s, clean.z_true_m, 0.01)
         results[label] = (rmse, settle)
         print(
             f"z loop b_z {label}: true RMSE {rmse:.4f} m (estimate {rmse_est:.4f} m),"
             f" 1 cm settling {settle:.1f} s"
         )
     # then the shipped choice settles in a few seconds with millimetre error
-    rmse, settle = results["paper m/10"]
-    assert rmse < 0.005 and settle < 8.0
+    rmse, settle = results["paper 0.1 kg"]
+    assert rmse < 0.005 and settle < 6.0
     # the literal fraction-of-collective reading is stable but barely damped, SI nominal is not usable
     assert results["0.001 x full collective"][1] > 2 * settle
     assert results["SI nominal m"][0] > 10 * rmse

@@ -33,10 +33,9 @@ def test_paper_set_is_table2_in_si() -> None:
         u = p.axis(ax).ude
         assert (u.lambda_per_s, u.k_per_s, u.T_s) == (1.0, 1.0, 0.013)
         assert u.b == pytest.approx(1.745e-3, rel=1e-3)
-    # z: Table 2's (lambda, k, T) with the documented b_z = m/10
+    # z: Table 2's (lambda, k, T) with the documented b_z = 0.1 kg
     z = p.z.ude
-    assert (z.lambda_per_s, z.k_per_s, z.T_s) == (1.0, 1.0, 0.045)
-    assert z.b == pytest.approx(NOMINAL_HUMMINGBIRD.mass_kg / 10.0)
+    assert (z.lambda_per_s, z.k_per_s, z.T_s, z.b) == (1.0, 1.0, 0.045, 0.1)
     assert (p.position_law, p.attitude_law, p.feedforward, p.attitude_ref_derivative) == (
         "ude",
         "ude",

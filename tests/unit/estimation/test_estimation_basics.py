@@ -70,7 +70,7 @@ class Hover:
 
 
 def test_params_defaults_are_valid_and_resolve_gyro_bias_reference_per_mode() -> None:
-    assert EstimatorParams(mode="paper").flow_gyro_bias_ref == "none"
+    assert EstimatorParams(mode="paper").flow_gyro_bias_ref == "highpass"
     assert EstimatorParams(mode="fused").flow_gyro_bias_ref == "attitude"
     assert EstimatorParams(mode="fused", flow_gyro_bias_ref="imu_rate").flow_gyro_bias_ref == "imu_rate"
     p = EstimatorParams()

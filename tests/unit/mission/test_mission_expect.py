@@ -184,8 +184,8 @@ def test_expected_failsafe_must_happen_and_no_other() -> None:
     assert evaluate(FLOW, {}, [(15.4, "failsafe", "estimator_unhealthy: flow")] + ok[1:]) == []
     assert evaluate(FLOW, {}, []) == [
         "expected failsafe 'estimator_unhealthy' did not happen",
-        "event 'mode' with 'hold' in [15, 19] s did not happen",
-        "event 'mode' with 'land' in [15, 30] s did not happen",
+        "event 'mode' with '->hold' in [15, 19] s did not happen",
+        "event 'mode' with '->land' in [15, 30] s did not happen",
     ]
     other = ok + [(16.0, "failsafe", "geofence_breach")]
     assert evaluate(FLOW, {}, other) == [
@@ -199,12 +199,18 @@ def test_events_match_name_word_and_window() -> None:
         (27.5, "mode", "manual->mission: gate passed"),
     ]
     assert evaluate(OVERRIDE, {}, good) == []
-    # the word must be whole: 'manual_hold' is not 'manual'; and the time must be in the window
-    late = [(21.5, "mode", "mission->manual"), (27.5, "mode", "manual_hold")]
+    # the time must be in the window; '->mission' is the mode entered, not the one left
+    late = [(21.5, "mode", "mission->manual"), (27.5, "mode", "mission->hold: geofence")]
     assert evaluate(OVERRIDE, {}, late) == [
-        "event 'mode' with 'manual' in [20, 21] s did not happen",
-        "event 'mode' with 'mission' in [25, 40] s did not happen",
+        "event 'mode' with '->manual' in [20, 21] s did not happen",
+        "event 'mode' with '->mission' in [25, 40] s did not happen",
     ]
+    # a word must be whole: 'manual' is not in 'manual_hold'
+    word = Expectations(events=(EventExpectation(event="mode", detail="manual"),))
+    assert evaluate(word, {}, [(1.0, "mode", "x->manual_hold")]) == [
+        "event 'mode' with 'manual' did not happen"
+    ]
+    assert evaluate(word, {}, [(1.0, "mode", "x->manual: pilot")]) == []
     e = Expectations(events=(EventExpectation(event="fault_on"),))
     assert evaluate(e, {}, [(3.0, "fault_on", "flow_loss")]) == []
     assert evaluate(e, {}, [(3.0, "fault_off", "flow_loss")]) == ["event 'fault_on' did not happen"]
