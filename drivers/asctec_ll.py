@@ -617,6 +617,14 @@ class HoverThrustParams:
     hover command is re-estimated as ``cmd * g / -acc_z`` and low-passed with ``tau_s``, only when
     airborne and near hover (``cmd`` within ``window_frac`` of the current estimate), and kept
     within ``bound_frac`` of the initial value so that a bad accelerometer cannot run it away.
+
+    When the estimate is applied to the map matters. A position controller with integral action
+    (the UDE z loop) has already absorbed the map's error; changing the map under it in flight is
+    a thrust disturbance it must chase again. Measured on the Case II hover over the emulator (LL,
+    57600, map 18 % low): z RMSE 0.0126 m without refinement, 0.030 m applying it in flight with
+    tau 15 s, 0.057 m with tau 3 s. So by default (``apply_in_flight=False``) the estimate is
+    learned in flight and applied at the next arm (:meth:`HoverThrustMap.apply`); set
+    ``apply_in_flight`` for a controller without integral action on thrust.
     """
 
     hover_cmd: float
@@ -625,6 +633,7 @@ class HoverThrustParams:
     window_frac: float = 0.3
     bound_frac: float = 0.35
     max_cmd: int = THRUST_MAX_CMD
+    apply_in_flight: bool = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.hover_cmd) and 0 < self.hover_cmd < THRUST_MAX_CMD):
@@ -642,13 +651,18 @@ class HoverThrustParams:
 
 
 class HoverThrustMap:
-    """Stateful thrust map (one owner: the backend). Pure: time comes in as ``dt_s``."""
+    """Stateful thrust map (one owner: the backend). Pure: time comes in as ``dt_s``.
 
-    __slots__ = ("p", "hover_cmd", "updates", "_lo", "_hi", "_weight_n")
+    ``hover_cmd`` is what the map uses; ``estimate`` is the online estimate (equal to
+    ``hover_cmd`` while ``apply_in_flight``, else carried over by :meth:`apply`).
+    """
+
+    __slots__ = ("p", "hover_cmd", "estimate", "updates", "_lo", "_hi", "_weight_n")
 
     def __init__(self, params: HoverThrustParams) -> None:
         self.p = params
         self.hover_cmd = float(params.hover_cmd)
+        self.estimate = float(params.hover_cmd)
         self.updates = 0
         self._lo = params.hover_cmd * (1.0 - params.bound_frac)
         self._hi = min(float(THRUST_MAX_CMD), params.hover_cmd * (1.0 + params.bound_frac))
@@ -664,8 +678,14 @@ class HoverThrustMap:
     def cmd_to_thrust_n(self, cmd: int) -> float:
         return cmd * self._weight_n / self.hover_cmd
 
+    def apply(self) -> bool:
+        """Use the learned estimate from now on (call between flights). True if it changed."""
+        changed = self.estimate != self.hover_cmd
+        self.hover_cmd = self.estimate
+        return changed
+
     def update(self, cmd: int, acc_z_m_s2: float, dt_s: float, *, airborne: bool) -> bool:
-        """Refine the hover command from one IMU sample taken while ``cmd`` was applied.
+        """Refine the hover estimate from one IMU sample taken while ``cmd`` was applied.
 
         Returns True when the sample was used.
         """
@@ -675,12 +695,14 @@ class HoverThrustMap:
         if not 0.5 * G_M_S2 < f < 1.5 * G_M_S2:
             return False
         w = self.p.window_frac
-        if not (1.0 - w) * self.hover_cmd <= cmd <= (1.0 + w) * self.hover_cmd:
+        if not (1.0 - w) * self.estimate <= cmd <= (1.0 + w) * self.estimate:
             return False
         inst = cmd * G_M_S2 / f
         alpha = dt_s / (self.p.tau_s + dt_s)
-        h = self.hover_cmd + alpha * (inst - self.hover_cmd)
-        self.hover_cmd = self._lo if h < self._lo else self._hi if h > self._hi else h
+        h = self.estimate + alpha * (inst - self.estimate)
+        self.estimate = self._lo if h < self._lo else self._hi if h > self._hi else h
+        if self.p.apply_in_flight:
+            self.hover_cmd = self.estimate
         self.updates += 1
         return True
 

@@ -717,12 +717,6 @@ class VehicleLink:
             heartbeats=old.heartbeats + 1,
         )
         self._state = new
-        if not old.connected:
-            self._emit("connected" if old.heartbeats == 0 else "link_restored", new.mode_name)
-        if old.heartbeats and old.custom_mode != custom:
-            self._emit("mode", f"{old.mode_name}->{new.mode_name}")
-        if old.armed != armed:
-            self._emit("armed" if armed else "disarmed", new.mode_name)
         with self._lock:
             if self._gate is Gate.ENGAGED and (not armed or mode is not Px4Mode.OFFBOARD):
                 if not armed:
@@ -740,11 +734,18 @@ class VehicleLink:
             else:
                 left = ""
             req = self._req
+        # publish before telling the event loop, so whoever reacts to an event reads the new status
+        self._publish_status()
+        if not old.connected:
+            self._emit("connected" if old.heartbeats == 0 else "link_restored", new.mode_name)
+        if old.heartbeats and old.custom_mode != custom:
+            self._emit("mode", f"{old.mode_name}->{new.mode_name}")
+        if old.armed != armed:
+            self._emit("armed" if armed else "disarmed", new.mode_name)
         if left:
             self._emit("left_offboard", left)
         if req is not None and (mode is not Px4Mode.OFFBOARD or not armed):
             self._finish_request(req, new.mode_name)
-        self._publish_status()
 
     def _on_attitude(self, msg: Any) -> None:
         r, p, y = float(msg.roll), float(msg.pitch), float(msg.yaw)
@@ -825,8 +826,8 @@ class VehicleLink:
                     self._gate = Gate.CLOSED
                 self.watchdog.disarm()
                 self._detail = f"link lost: no frame for {(now - st.rx_s) * 1e3:.0f} ms"
-            self._emit("link_lost", self._detail)
             self._publish_status()
+            self._emit("link_lost", self._detail)
         # watchdog
         trip = None
         with self._lock:
@@ -838,10 +839,10 @@ class VehicleLink:
                     self._detail = f"watchdog: {trip}"
                     self.n["watchdog_trips"] += 1
         if trip is not None:
-            self._emit("watchdog_trip", trip)
             if st.armed and st.mode is Px4Mode.OFFBOARD:
                 self.request_modes(self.fallback_chain, f"watchdog ({trip})")
             self._publish_status()
+            self._emit("watchdog_trip", trip)
         if self._replay_hb.is_set() and self._last_hb_buf is not None and self._msock is not None:
             self._replay_hb.clear()
             try:

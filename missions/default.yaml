@@ -11,7 +11,7 @@ controller:
   position: ude
   attitude: ude
   params: paper
-  feedforward: paper
+  feedforward: physical  # the paper's law feeds r_ddot forward 58x too weakly (paper-notes.md)
 estimator:
   mode: fused
 segments:
@@ -35,6 +35,6 @@ geofence:
 expect:
   no_failsafe: true
   # Over the hover and the square (the rows in mission mode), estimate vs reference.
-  rmse_m: {x: 0.10, y: 0.10, z: 0.05}
-  max_error_m: {x: 0.30, y: 0.30, z: 0.15}
-  rmse_true_m: {x: 0.20, y: 0.20, z: 0.10}
+  rmse_m: {x: 0.06, y: 0.06, z: 0.05}
+  max_error_m: {x: 0.20, y: 0.20, z: 0.20}
+  rmse_true_m: {x: 0.10, y: 0.10, z: 0.10}

@@ -759,12 +759,16 @@ class Estimator:
         else:
             e_mid = self._at(t - 0.5 * dt)
             rx, ry = e_mid[4] * dt, e_mid[5] * dt
-        # a running mean until the filter's memory is full, then exponential forgetting: the
-        # bias is known after the first seconds on the ground instead of after several tau
-        self._gb_n += 1
+        # A running mean until the filter's memory is full, then exponential forgetting: the
+        # bias is known after the first second on the ground instead of after several tau. Not
+        # for "highpass" in flight, whose zero-mean-rate assumption only holds over long spans.
         alpha = dt / p.flow_gyro_bias_tau_s
-        if alpha < 1.0 / self._gb_n:
-            alpha = 1.0 / self._gb_n
+        if self._on_ground or self._bias_ref != "highpass":
+            self._gb_n += 1
+            if alpha < 1.0 / self._gb_n:
+                alpha = 1.0 / self._gb_n
+        elif alpha > 1.0:
+            alpha = 1.0
         inv_dt = 1.0 / dt
         self._gbx += alpha * ((gx - rx) * inv_dt - self._gbx)
         self._gby += alpha * ((gy - ry) * inv_dt - self._gby)

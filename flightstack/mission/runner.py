@@ -10,12 +10,15 @@ Interruptions, each planned as a quintic blend so that the reference stays conti
 position, velocity and acceleration when the blend starts from the reference:
 
 - ``hold``: the reference comes smoothly to rest at the vehicle's current estimate (ahead of
-  it by half the stopping distance when it moves) and the mission clock pauses. Call it too
-  when the pilot takes over, so the mission waits for the hand-back.
-- ``resume``: re-plans from the current estimate (the controllers re-engage bumplessly from
-  the vehicle's state) with a blend that ends on the mission trajectory at the point where it
+  it by half the stopping distance when it moves) and the mission clock pauses. Call
+  ``hold(now, est, manual=True)`` when the pilot takes over, so the mission waits for the
+  hand-back (and the next re-plan starts from wherever the pilot leaves the vehicle).
+- ``resume``: re-plans with a blend that ends on the mission trajectory at the point where it
   paused (or the nearest point the hold coasted to), matching its velocity and acceleration;
-  the mission clock restarts when the blend ends, so no part of the mission is skipped.
+  the mission clock restarts when the blend ends, so no part of the mission is skipped. The
+  blend starts from the current reference after an autonomous hold (the reference stays
+  continuous) and from the estimate's position and velocity after a manual hold or when no
+  hold was in force (bumpless: the controllers re-engage from the vehicle's state).
 - ``land_now``: stop smoothly where the vehicle is, then descend as the mission's land
   segment would.
 
@@ -126,6 +129,7 @@ class MissionRunner:
         self._plan: list[tuple[float, Piece]] = []  # land-now: (start, piece), relative to _blend_t0
         self._plan_t0 = 0.0
         self._aborted = False  # land_now was requested (resume then means: land again)
+        self._manual = False  # the hold in force is a pilot override (the reference is not flown)
         self._td_since: float | None = None
         self._final: State | None = None
         self._last_state: State = self.trajectory.sample(0.0)
@@ -253,7 +257,8 @@ class MissionRunner:
         yaw1 = s0[9] + s0[10] * half
         return QuinticPiece(s0, rest_state(target, yaw1), T)
 
-    def hold(self, now_s: float, est: StateEstimate, *, from_estimate: bool = False) -> bool:
+    def hold(self, now_s: float, est: StateEstimate, *, manual: bool = False,
+             from_estimate: bool | None = None) -> bool:  # fmt: skip
         """Freeze the reference smoothly at the current estimate; pause the mission clock.
 
         Parameters
@@ -262,18 +267,24 @@ class MissionRunner:
             mission time [s]
         est : StateEstimate
             current estimate (NED)
-        from_estimate : bool
-            start the blend from the estimate instead of the current reference (after a
-            manual flight, when the reference was not being flown)
+        manual : bool
+            the pilot is flying (hold because of an override): the reference is not being
+            flown, so the next ``resume`` or ``land_now`` re-plans from the estimate
+        from_estimate : bool, optional
+            start the stop from the estimate (default: only when ``manual``) instead of the
+            current reference, which keeps the reference continuous
 
         Returns
         -------
         bool
-            False when already holding or done (nothing changed)
+            False when already holding or done (nothing changed; a ``manual`` flag is kept)
         """
-        if self._mode in (_HOLD, _DONE):
+        if self._mode == _HOLD:
+            self._manual = self._manual or manual
             return False
-        s0 = self._start_state(now_s, est, from_estimate)
+        if self._mode == _DONE:
+            return False
+        s0 = self._start_state(now_s, est, manual if from_estimate is None else from_estimate)
         if self._mode == _NOMINAL:
             self._tau_pause = max(now_s - self._offset_s, 0.0)
         blend = self._stop_blend(s0, est)
@@ -281,22 +292,32 @@ class MissionRunner:
         self._aborted = self._aborted or self._mode == _LAND_NOW
         self._blend, self._blend_t0 = blend, now_s
         self._mode = _HOLD
+        self._manual = manual
         self._td_since = None
         return True
 
-    def resume(self, now_s: float, est: StateEstimate, *, from_estimate: bool = True) -> bool:
-        """Re-plan from the current estimate with a blend back onto the mission.
+    def _auto_from_estimate(self) -> bool:
+        """Where a re-plan starts when the caller does not say: the reference when it was being
+        flown (an autonomous hold, a resume blend), the estimate when it was not (a manual
+        hold, or a resume with no hold before it: autonomy was dropped without telling us)."""
+        return self._manual or self._mode == _NOMINAL
 
-        After a ``land_now`` this resumes the landing (from the current position) instead.
+    def resume(self, now_s: float, est: StateEstimate, *, from_estimate: bool | None = None) -> bool:
+        """Re-plan with a blend back onto the mission; restart the mission clock after it.
+
+        After a ``land_now`` this resumes the landing instead.
 
         Parameters
         ----------
         now_s : float
             mission time [s]
         est : StateEstimate
-            current estimate (NED); the blend starts from its position and velocity
-        from_estimate : bool
-            False: start from the current reference instead (continuous reference)
+            current estimate (NED)
+        from_estimate : bool, optional
+            True: the blend starts from the estimate's position and velocity (bumpless after
+            a manual flight, with the controllers engaged from the vehicle's state); False: from
+            the current reference (continuous after an autonomous hold). Default: the estimate
+            after ``hold(manual=True)`` or when not holding, else the reference.
 
         Returns
         -------
@@ -305,9 +326,11 @@ class MissionRunner:
         """
         if self._mode == _DONE:
             return False
+        use_est = self._auto_from_estimate() if from_estimate is None else from_estimate
+        s0 = self._start_state(now_s, est, use_est)
+        self._manual = False
         if self._aborted or self._mode == _LAND_NOW:
-            return self._plan_land(now_s, self._start_state(now_s, est, from_estimate), est)
-        s0 = self._start_state(now_s, est, from_estimate)
+            return self._plan_land(now_s, s0, est)
         if self._mode == _NOMINAL:
             self._tau_pause = max(now_s - self._offset_s, 0.0)
             self._coast_s = 0.0
@@ -358,7 +381,7 @@ class MissionRunner:
             piece = QuinticPiece(s0, s1, T)
         return piece
 
-    def land_now(self, now_s: float, est: StateEstimate, *, from_estimate: bool = False) -> bool:
+    def land_now(self, now_s: float, est: StateEstimate, *, from_estimate: bool | None = None) -> bool:
         """Abort to a landing: stop smoothly at the current position, then descend.
 
         Parameters
@@ -367,8 +390,9 @@ class MissionRunner:
             mission time [s]
         est : StateEstimate
             current estimate (NED)
-        from_estimate : bool
-            start from the estimate instead of the current reference
+        from_estimate : bool, optional
+            start from the estimate instead of the current reference (default: only after
+            ``hold(manual=True)``)
 
         Returns
         -------
@@ -382,7 +406,9 @@ class MissionRunner:
             and self.trajectory.piece_at(max(now_s - self._offset_s, 0.0)).phase == "land"
         ):
             return False  # the mission's own landing is under way
-        return self._plan_land(now_s, self._start_state(now_s, est, from_estimate), est)
+        use_est = self._manual if from_estimate is None else from_estimate
+        self._manual = False
+        return self._plan_land(now_s, self._start_state(now_s, est, use_est), est)
 
     def _plan_land(self, now_s: float, s0: State, est: StateEstimate) -> bool:
         stop = self._stop_blend(s0, est)

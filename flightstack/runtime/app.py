@@ -33,6 +33,7 @@ from flightstack.core.backend import VehicleBackend
 from flightstack.core.disturbances import DisturbanceSet
 from flightstack.core.errors import (
     BackendError,
+    ControlInputError,
     CommandRejected,
     LinkLost,
     PreArmCheckFailed,
@@ -124,6 +125,7 @@ class Flight:
         self._t0_s = math.nan
         self._stop_requests = 0
         self._land_requested = False
+        self._control_rejects = 0
         self._done = False
         self._last_tau = (math.nan, math.nan, math.nan)
         self._last_att_ude = (math.nan, math.nan, math.nan)
@@ -402,8 +404,16 @@ class Flight:
             ty += d.at("tau_yaw", mt)
         self._last_tau = (tr, tp, ty)
         self._last_att_ude = (out.ude_roll_rad_s2, out.ude_pitch_rad_s2, out.ude_yaw_rad_s2)
-        w = self.c.mixer.mix(thrust, tr, tp, ty)
-        return MotorCommand(now_s, w)
+        m = self.c.mixer.mix_full(thrust, tr, tp, ty)
+        if m.saturated:
+            # anti-windup on what the rotors really deliver (the controller's share, without the
+            # injected disturbance torques)
+            self.c.attitude.report_achieved(
+                m.tau_roll_nm - (tr - out.tau_roll_nm),
+                m.tau_pitch_nm - (tp - out.tau_pitch_nm),
+                m.tau_yaw_nm - (ty - out.tau_yaw_nm),
+            )
+        return MotorCommand(now_s, m.rotor_speed_rad_s)
 
     async def _attitude_step(self, now_s: float) -> None:
         if self._estimator_inline:
@@ -496,7 +506,7 @@ class Flight:
             delay = deadline - loop.time()
             await asyncio.sleep(delay if delay > 0 else 0)
             now = loop.time()
-            mt = now - t0
+            mt = round(now - t0, 9)  # mission time on the tick grid: no float drift in the log
             # injected loop freeze (fault 'loop_freeze'): the loop stops ticking for the window
             if freeze_windows:
                 fz = next((w for w in freeze_windows if w[0] <= mt < w[1]), None)
@@ -553,7 +563,8 @@ class Flight:
                 elif ms.phase == "done":
                     self._apply_decision(mt, c.supervisor_handle(mt, "TOUCHDOWN"))
                     await b.disarm()
-                    self._apply_decision(mt, c.supervisor_handle(mt, "DISARM"))
+                    if self._mode != "disarmed":
+                        self._apply_decision(mt, c.supervisor_handle(mt, "DISARM"))
                     c.estimator.set_on_ground(now, True)
                     self.outcome.completed = True
                     self._done = True
@@ -565,8 +576,17 @@ class Flight:
             # ---- control
             roll_ref = pitch_ref = yaw_ref = math.nan
             ude = (math.nan, math.nan, math.nan)
+            out = None
             if autonomous and not self._done:
-                out = c.position.step(ref, est)
+                try:
+                    out = c.position.step(ref, est)
+                except ControlInputError as exc:
+                    # a non-finite estimate: keep the last setpoint this tick, never propagate it;
+                    # the supervisor's estimator rules decide what to do if it persists
+                    self._control_rejects += 1
+                    if self._control_rejects == 1 or self._control_rejects % 100 == 0:
+                        self.event(mt, "control_input_rejected", f"{exc} (count {self._control_rejects})")
+            if out is not None:
                 roll_ref = out.roll_ref_rad + (
                     self.dist.at("roll_ref", mt) if self.dist.has("roll_ref") else 0.0
                 )

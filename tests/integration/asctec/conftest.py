@@ -13,7 +13,11 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from asctec_helpers import REPO, START_TIMEOUT_S, readline
+
+# The suite runs with --import-mode=importlib: make the helpers next to this file importable.
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from asctec_helpers import REPO, START_TIMEOUT_S, readline  # noqa: E402
 
 
 @dataclass

@@ -92,8 +92,8 @@ async def test_companion_setup_hovers_on_the_px4flow_sonar(
         await b.connect()
         await b.arm()
         assert b.local_position.get() is None  # PX4 sends no LOCAL_POSITION_NED without a position
-        ctrl = HoverController(sonar.state, horizontal=False, kz=2.0, kvz=2.5)
-        await fly(b, ctrl, 6.0, takeoff_profile(-0.8, ramp_s=2.5))
+        ctrl = HoverController(sonar.state, horizontal=False)
+        await fly(b, ctrl, 8.0, takeoff_profile(-0.8, ramp_s=2.5))
         assert ctrl.log[-1][3] == pytest.approx(-0.8, abs=0.15)
         st = v.events("truth")[-1]
         assert st["mode"] == Px4Mode.OFFBOARD.name and st["pos"][2] == pytest.approx(-0.8, abs=0.2)

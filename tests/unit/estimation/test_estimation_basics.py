@@ -328,8 +328,9 @@ def test_reset_xy_rezeros_position_and_keeps_velocity(mode: str) -> None:
 @pytest.mark.parametrize("mode", MODES)
 def test_pure_rotation_gives_no_translation(mode: str) -> None:
     # given flow that equals the camera gyro (the PX4 sign check for pure rotation), the vehicle
-    # rolling at +0.2 rad/s and pitching at -0.15 rad/s in place
-    est = make_estimator(mode)
+    # rolling at +0.2 rad/s and pitching at -0.15 rad/s in place (paper without its high-pass
+    # bias removal, which by design takes a sustained rotation for an offset)
+    est = make_estimator(mode, flow_gyro_bias_ref="none" if mode == "paper" else None)
     h = Hover(est).airborne()
     x0 = est.estimate(h.t)
     t0 = h.t
@@ -422,3 +423,63 @@ def test_estimation_package_is_pure() -> None:
                 names = [node.module]
             for name in names:
                 assert not any(name == m or name.startswith(m + ".") for m in FORBIDDEN), (f.name, name)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_flow_gyro_bias_is_learnt_on_the_ground_in_a_second(mode: str) -> None:
+    # given a camera gyro biased by (+0.004, -0.003) rad/s, vehicle at rest on the ground
+    est = make_estimator(mode)
+    est.set_on_ground(0.0, True)
+    t = 0.0
+    for _ in range(100):
+        t = round(t + 0.01, 9)
+        est.on_imu(_imu(t))
+        est.on_flow(_flow(t, q=0, gx=0.004 * 0.01, gy=-0.003 * 0.01))
+    # then its bias is known before take-off (both modes: paper as the camera's offset removal)
+    assert est.flow_gyro_bias_rad_s == pytest.approx((0.004, -0.003), abs=1e-6)
+    # and after take-off a hover with that gyro shows no velocity
+    est.set_on_ground(t, False)
+    for k in range(300):
+        t = round(t + 0.01, 9)
+        est.on_imu(_imu(t))
+        est.on_flow(_flow(t, ix=0.004 * 0.01, iy=-0.003 * 0.01, gx=0.004 * 0.01, gy=-0.003 * 0.01))
+        if k % 10 == 0:
+            est.on_range(RangeSample(t, 0.7 if k > 100 else 0.25))
+    e = est.estimate(t)
+    assert abs(e.vx_m_s) < 0.005 and abs(e.vy_m_s) < 0.005
+
+
+def test_kalman_algebra_matches_the_matrix_form() -> None:
+    # the per-axis filter is written out in scalars for speed; check it against F P F' + Q and
+    # the textbook update on random positive-definite covariances
+    import numpy as np
+
+    from flightstack.estimation.estimator import _kf_predict, _kf_update_p, _kf_update_v
+
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        a_ = rng.normal(size=(3, 3))
+        p_mat = a_ @ a_.T + 0.1 * np.eye(3)
+        x = rng.normal(size=3)
+        k = [*x, p_mat[0, 0], p_mat[0, 1], p_mat[0, 2], p_mat[1, 1], p_mat[1, 2], p_mat[2, 2]]
+        h, acc, qa, qb = 0.004, float(rng.normal()), 0.01, 1e-4
+        _kf_predict(k, acc, h, qa, qb)
+        f = np.array([[1, h, -h * h / 2], [0, 1, -h], [0, 0, 1]])
+        q = np.array([[qa * h**3 / 3, qa * h**2 / 2, 0], [qa * h**2 / 2, qa * h, 0], [0, 0, qb * h]])
+        p2 = f @ p_mat @ f.T + q
+        x2 = f @ x + np.array([h * h / 2, h, 0]) * acc
+        assert np.allclose(k[:3], x2)
+        assert np.allclose([k[3], k[4], k[5], k[6], k[7], k[8]],
+                           [p2[0, 0], p2[0, 1], p2[0, 2], p2[1, 1], p2[1, 2], p2[2, 2]])
+        for idx, fn in ((1, _kf_update_v), (0, _kf_update_p)):
+            kk = list(k)
+            hv = np.zeros(3)
+            hv[idx] = 1.0
+            r, nu = 0.02, float(rng.normal())
+            s = float(hv @ p2 @ hv) + r
+            fn(kk, nu, s)
+            gain = p2 @ hv / s
+            p3 = (np.eye(3) - np.outer(gain, hv)) @ p2
+            assert np.allclose(kk[:3], x2 + gain * nu)
+            assert np.allclose([kk[3], kk[4], kk[5], kk[6], kk[7], kk[8]],
+                               [p3[0, 0], p3[0, 1], p3[0, 2], p3[1, 1], p3[1, 2], p3[2, 2]])

@@ -244,7 +244,8 @@ def test_resume_blends_back_onto_the_mission_without_skipping_it() -> None:
     r = MissionRunner(spec, 0.0, 0.0, 0.0)
     before = _run_to(r, 20.0)
     t_hold, last = before[-1]
-    r.hold(t_hold, est_on(t_hold, last.ref))
+    # given: the pilot takes over at 20 s (the runtime holds the runner, flagged manual)
+    r.hold(t_hold, est_on(t_hold, last.ref), manual=True)
     during = _run_to(r, 25.0, t_hold)
     paused_tau = during[-1][1].mission_time_s
     # when: the pilot flew the vehicle 0.6 m away and hands back at 25 s, drifting at 0.1 m/s
@@ -280,6 +281,28 @@ def test_resume_blends_back_onto_the_mission_without_skipping_it() -> None:
         math.sqrt(ms.ref.ax_m_s2**2 + ms.ref.ay_m_s2**2 + ms.ref.az_m_s2**2) for t, ms in after if t < t_join
     )
     assert acc <= L.RESUME_MAX_ACCEL_M_S2 + 1e-9
+
+
+def test_resume_after_an_autonomous_hold_keeps_the_reference_continuous() -> None:
+    spec = _spec("missions/paper/case4_circle.yaml")
+    r = MissionRunner(spec, 0.0, 0.0, 0.0)
+    last = _run_to(r, 20.0)[-1][1]
+    r.hold(20.0, est_on(20.0, last.ref))
+    held = _run_to(r, 24.0, 20.0)
+    # the vehicle sits 5 cm off the hold reference (tracking error): resume must not jump to it
+    ref = held[-1][1].ref
+    off = est_at(24.0, ref.x_m + 0.05, ref.y_m, ref.z_m)
+    r.resume(24.0, off)
+    after = [(24.0, r.step(24.0, off, HOVER_N, HOVER_N))] + _run_to(r, 40.0, 24.01)
+    assert vec(after[0][1].ref) == pytest.approx(vec(ref), abs=1e-9)
+    assert_smooth(held + after)
+    # asked explicitly, it starts from the estimate instead
+    r2 = MissionRunner(spec, 0.0, 0.0, 0.0)
+    _run_to(r2, 20.0)
+    r2.hold(20.0, est_on(20.0, last.ref))
+    _run_to(r2, 24.0, 20.0)
+    r2.resume(24.0, off, from_estimate=True)
+    assert r2.step(24.0, off, HOVER_N, HOVER_N).ref.x_m == pytest.approx(ref.x_m + 0.05)
 
 
 def test_resume_without_hold_replans_from_the_estimate() -> None:
