@@ -67,11 +67,11 @@ DEFAULT_FULL_THRUST_N = 24.0
 DEFAULT_HOVER_THRUST_CMD = round(DEFAULT_MASS_KG * G_M_S2 / DEFAULT_FULL_THRUST_N * ll.THRUST_MAX_CMD)
 
 MOTOR_TOGGLE_YAW_CMD = -ll.STICK_MAX_CMD  # CCNY and APSDK start with full negative yaw, thrust 0
-MOTOR_NEUTRAL_HOLD_S = 0.3  # APSDK: a neutral command is needed between start and stop
 RELEASE_BURST_CYCLES = 5  # after commanding ends, repeat ctrl = 0 this many cycles, then poll only
 HL_ACK_RETRY_S = 0.2
 HL_MOTORS_RETRIES = 5  # ETH hl_interface.cpp cbMotors: 5 tries of 0.5 s
 RATE_WINDOW_S = 2.0
+LINK_HEARTBEAT_S = 0.1  # LinkStatus refreshed at least this often while status frames arrive
 SERIAL_READ_TIMEOUT_S = 0.02
 THREAD_JOIN_TIMEOUT_S = 1.0
 
@@ -88,6 +88,7 @@ class AsctecParams:
     motor_sequence_timeout_s: float = 3.0
     hover_tau_s: float = 3.0
     hover_bound_frac: float = 0.35
+    hover_apply_in_flight: bool = False  # see HoverThrustParams: learned in flight, applied at arm
     max_thrust_cmd: int = ll.THRUST_MAX_CMD
     ll_max_cycle_hz: float = 100.0
     ll_utilisation: float = 0.86
@@ -254,8 +255,6 @@ class _MotorSequence:
     start: bool
     t0_s: float
     future: asyncio.Future[None]
-    phase: str = "toggle"  # toggle -> neutral -> done
-    neutral_since_s: float = 0.0
     acked: bool = False
     last_send_s: float = -math.inf
     tries: int = 0
@@ -320,6 +319,7 @@ class AsctecBackend:
                 mass_kg=mass_kg,
                 tau_s=self.p.hover_tau_s,
                 bound_frac=self.p.hover_bound_frac,
+                apply_in_flight=self.p.hover_apply_in_flight,
                 max_cmd=self.p.max_thrust_cmd,
             )
         )
@@ -380,6 +380,7 @@ class AsctecBackend:
         self._last_thrust_cmd = 0
         self._override_t_s: float | None = None
         self._link_state: tuple[Any, ...] | None = None
+        self._link_pub_s = -math.inf
 
         # HL control plane
         self._hl_axis_confirmed: int | None = None
@@ -406,7 +407,8 @@ class AsctecBackend:
 
     @property
     def hover_thrust_cmd(self) -> float:
-        """The current (online-refined) hover command, 0..4095."""
+        """The hover command the thrust map uses now, 0..4095 (``thrust_map.estimate``: the online
+        estimate, applied at the next ``arm()`` unless ``hover_apply_in_flight``)."""
         return self.thrust_map.hover_cmd
 
     # ------------------------------------------------------------------ lifecycle
@@ -580,9 +582,9 @@ class AsctecBackend:
                     ser.close()
 
         await asyncio.to_thread(shutdown)
-        if self._connected:
-            self._connected = False
-            self._publish_link(self._now(), force=True)
+        # the last published LinkStatus stays what the vehicle reported (a probe reads it after
+        # closing); only a lost link is published as disconnected
+        self._connected = False
 
     # ------------------------------------------------------------------ commands
     async def arm(self) -> None:
@@ -595,6 +597,10 @@ class AsctecBackend:
         """
         self._latched = False
         self._latch_reason = ""
+        if self.thrust_map.apply():
+            log.info(
+                "AscTec: hover thrust command %.0f learned in the last flight", self.thrust_map.hover_cmd
+            )
         await self._motor_sequence(start=True)
 
     async def disarm(self) -> None:
@@ -650,21 +656,17 @@ class AsctecBackend:
                     CommandRejected(what, "pilot override during motor start/stop", self._latch_reason)
                 )
             return None
-        neutral = ll.CtrlInput(pitch=0, roll=0, yaw=0, thrust=0, ctrl=ll.CTRL_YAW | ll.CTRL_THRUST)
-        if seq.phase == "toggle":
-            if self._motors_on == seq.start:
-                seq.phase = "neutral"
-                seq.neutral_since_s = now
-                return neutral
-            return ll.CtrlInput(
-                pitch=0, roll=0, yaw=MOTOR_TOGGLE_YAW_CMD, thrust=0, ctrl=ll.CTRL_YAW | ll.CTRL_THRUST
-            )
-        if now - seq.neutral_since_s < MOTOR_NEUTRAL_HOLD_S:
-            return neutral
-        self._seq = None
-        if not seq.future.done():
-            seq.future.set_result(None)
-        return neutral
+        if self._motors_on == seq.start:
+            # done: one neutral stick command now (APSDK: the yaw stick must come back before the
+            # next toggle); afterwards attitude commands (yaw clamped to +-1700) or the release
+            # to the RC's centred sticks keep it away from full deflection
+            self._seq = None
+            if not seq.future.done():
+                seq.future.set_result(None)
+            return ll.CtrlInput(pitch=0, roll=0, yaw=0, thrust=0, ctrl=ll.CTRL_YAW | ll.CTRL_THRUST)
+        return ll.CtrlInput(
+            pitch=0, roll=0, yaw=MOTOR_TOGGLE_YAW_CMD, thrust=0, ctrl=ll.CTRL_YAW | ll.CTRL_THRUST
+        )
 
     async def send_motors(self, cmd: MotorCommand) -> None:
         raise CommandRejected(
@@ -923,7 +925,7 @@ class AsctecBackend:
             self._update_authority(t_rx)
             if changed and self._have_rc:
                 self._publish_rc(t_rx)
-            self._publish_link(t_rx)
+            self._publish_link(t_rx, heartbeat=True)
         elif isinstance(m, ll.RcData):
             self._m["rc"].tick(t_rx)
             self._have_rc = True
@@ -949,6 +951,7 @@ class AsctecBackend:
             self._last_sticks = m.sticks_norm()
             self._update_authority(t_rx)
             self._publish_rc(t_rx)
+            self._publish_link(t_rx, heartbeat=True)  # STATUS is only 2 Hz on this path
         elif isinstance(m, hl.HlStatus):
             self._m["status"].tick(t_rx)
             self._have_status = True
@@ -960,7 +963,7 @@ class AsctecBackend:
             self._update_authority(t_rx)
             if changed and self._have_rc:
                 self._publish_rc(t_rx)
-            self._publish_link(t_rx)
+            self._publish_link(t_rx, heartbeat=True)
         elif isinstance(m, hl.HlAck):
             self._m["ack"].tick(t_rx)
             self._hl_acks[m.packet_id] = t_rx
@@ -989,7 +992,9 @@ class AsctecBackend:
             )
         )
 
-    def _publish_link(self, now: float, *, force: bool = False) -> None:
+    def _publish_link(self, now: float, *, force: bool = False, heartbeat: bool = False) -> None:
+        """Publish LinkStatus on a change, or (``heartbeat``: a valid status frame just arrived)
+        at least every ``LINK_HEARTBEAT_S``, so its timestamp says when the vehicle last spoke."""
         if self._emergency or (not self._rc_present and self._have_rc):
             mode = "emergency"
         elif self._commanding and self._seq is None:
@@ -1009,9 +1014,14 @@ class AsctecBackend:
         else:
             detail = ""
         state = (self._connected, self._motors_on, self._vehicle_allows, mode, self._emergency, detail)
-        if not force and state == self._link_state:
+        if (
+            not force
+            and state == self._link_state
+            and not (heartbeat and now - self._link_pub_s >= LINK_HEARTBEAT_S)
+        ):
             return
         self._link_state = state
+        self._link_pub_s = now
         self.link.publish(
             LinkStatus(
                 now,
@@ -1058,6 +1068,7 @@ class AsctecBackend:
                 "command_timeouts": float(self.command_timeouts),
                 "overrides": float(self.overrides),
                 "hover_thrust_cmd": self.thrust_map.hover_cmd,
+                "hover_thrust_cmd_estimate": self.thrust_map.estimate,
                 "baud": float(self.baud),
                 "planned_cycle_hz": (
                     self.ll_schedule.cycle_hz if self.mode == "ll" else self.hl_schedule.command_hz

@@ -242,11 +242,13 @@ class TimeMap:
 # ----------------------------------------------------------------------------- the link thread
 
 G_M_S2 = 9.80665
-POLL_S = 0.005  # select timeout: the watchdog's resolution and the mode-command retry clock
+POLL_S = 0.005  # the router's select timeout (link-loss and status clock)
+WATCHDOG_POLL_S = 0.005  # the watchdog thread's wake-up period: its resolution
 MODE_RETRY_S = 0.1  # re-send an unanswered DO_SET_MODE this often (MAVSDK uses 0.5 s; we are in a hurry)
 MODE_SENDS_PER_STEP = 4  # then the next mode of the fallback chain
 MODE_REQUEST_TIMEOUT_S = 3.0  # give up a mode chain after this (the gate stays closed: PX4's own loss fires)
 LINK_STATUS_PERIOD_S = 0.1
+FRAMES_PER_PASS = 200  # per source per router pass: a flood on one side cannot starve the other
 RATE_WINDOW_S = 1.0
 HIGHRES_FRESH_S = 0.1  # older HIGHRES_IMU accel is not paired with an ATTITUDE sample
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
@@ -377,6 +379,8 @@ class VehicleLink:
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._wd_thread: threading.Thread | None = None
+        self._wlock = threading.Lock()  # writes to the vehicle come from both threads
         self._vconn: Any = None
         self._msock: socket.socket | None = None
         self._mparser = mavlink2.MAVLink(None)
@@ -431,7 +435,9 @@ class VehicleLink:
         self._msock.setblocking(False)
         self.mavsdk_port = free_udp_port()
         self._thread = threading.Thread(target=self._main, name="px4-vehicle-link", daemon=True)
+        self._wd_thread = threading.Thread(target=self._watchdog_main, name="px4-watchdog", daemon=True)
         self._thread.start()
+        self._wd_thread.start()
 
     @property
     def mavsdk_url(self) -> str:
@@ -440,9 +446,9 @@ class VehicleLink:
 
     def stop(self, timeout_s: float = 1.0) -> None:
         self._stop.set()
-        t = self._thread
-        if t is not None and t is not threading.current_thread():
-            t.join(timeout_s)
+        for t in (self._wd_thread, self._thread):
+            if t is not None and t is not threading.current_thread():
+                t.join(timeout_s)
 
     # ------------------------------------------------------------------ control (any thread)
     @property
@@ -560,7 +566,7 @@ class VehicleLink:
         msock = self._msock
         assert msock is not None
         dest = ("127.0.0.1", self.mavsdk_port)
-        for _ in range(1000):
+        for _ in range(FRAMES_PER_PASS):
             try:
                 msg = conn.recv_msg()
             except mavlink2.MAVError as exc:
@@ -598,7 +604,7 @@ class VehicleLink:
     def _read_mavsdk(self, now: float) -> None:
         msock = self._msock
         assert msock is not None
-        for _ in range(1000):
+        for _ in range(FRAMES_PER_PASS):
             try:
                 data, addr = msock.recvfrom(4096)
             except (BlockingIOError, InterruptedError):
@@ -627,18 +633,19 @@ class VehicleLink:
     def _to_vehicle(self, msg: Any) -> None:
         conn = self._vconn
         try:
-            if self.signing_key is None:
-                conn.write(msg.get_msgbuf())
-            else:
-                mav = conn.mav
-                own = (mav.srcSystem, mav.srcComponent)
-                mav.srcSystem, mav.srcComponent = msg.get_srcSystem(), msg.get_srcComponent()
-                try:
-                    buf = msg.pack(mav)
-                finally:
-                    mav.srcSystem, mav.srcComponent = own
-                mav.seq = (mav.seq + 1) % 256
-                conn.write(buf)
+            with self._wlock:
+                if self.signing_key is None:
+                    conn.write(msg.get_msgbuf())
+                else:
+                    mav = conn.mav
+                    own = (mav.srcSystem, mav.srcComponent)
+                    mav.srcSystem, mav.srcComponent = msg.get_srcSystem(), msg.get_srcComponent()
+                    try:
+                        buf = msg.pack(mav)
+                    finally:
+                        mav.srcSystem, mav.srcComponent = own
+                    mav.seq = (mav.seq + 1) % 256
+                    conn.write(buf)
             self.n["to_vehicle"] += 1
         except OSError as exc:
             self.n["errors"] += 1
@@ -646,7 +653,8 @@ class VehicleLink:
 
     def _send_own(self, msg: Any) -> None:
         try:
-            self._vconn.mav.send(msg)
+            with self._wlock:
+                self._vconn.mav.send(msg)
             self.n["to_vehicle"] += 1
         except OSError as exc:
             self.n["errors"] += 1
@@ -795,22 +803,24 @@ class VehicleLink:
 
     # ------------------------------------------------------------------ mode requests / watchdog
     def _on_own_ack(self, msg: Any, now: float) -> None:
-        req = self._req
-        if req is None or int(msg.command) != mavlink2.MAV_CMD_DO_SET_MODE or req.idx >= len(req.chain):
-            return
-        result = int(msg.result)
-        mode = req.chain[req.idx]
-        req.results.append(f"{mode.name}:{result}")
-        if result in (mavlink2.MAV_RESULT_ACCEPTED, mavlink2.MAV_RESULT_IN_PROGRESS):
-            return  # the heartbeat confirms it
-        req.idx += 1  # refused: next mode of the chain, at once
-        req.sends = 0
-        req.next_send_s = now
+        with self._lock:
+            req = self._req
+            if req is None or int(msg.command) != mavlink2.MAV_CMD_DO_SET_MODE or req.idx >= len(req.chain):
+                return
+            result = int(msg.result)
+            mode = req.chain[req.idx]
+            req.results.append(f"{mode.name}:{result}")
+            if result in (mavlink2.MAV_RESULT_ACCEPTED, mavlink2.MAV_RESULT_IN_PROGRESS):
+                return  # the heartbeat confirms it
+            req.idx += 1  # refused: next mode of the chain, at once
+            req.sends = 0
+            req.next_send_s = now
 
     def _finish_request(self, req: _ModeRequest, mode: str) -> None:
         with self._lock:
-            if self._req is req:
-                self._req = None
+            if self._req is not req:
+                return  # finished by the other thread already
+            self._req = None
         if not req.future.done():
             req.future.set_result(mode)
         self._emit("mode_request", f"{req.reason}: vehicle now {mode}")
@@ -828,7 +838,38 @@ class VehicleLink:
                 self._detail = f"link lost: no frame for {(now - st.rx_s) * 1e3:.0f} ms"
             self._publish_status()
             self._emit("link_lost", self._detail)
-        # watchdog
+        if self._replay_hb.is_set() and self._last_hb_buf is not None and self._msock is not None:
+            self._replay_hb.clear()
+            try:
+                self._msock.sendto(self._last_hb_buf, ("127.0.0.1", self.mavsdk_port))
+            except OSError as exc:
+                log.debug("heartbeat replay failed: %s", exc)
+        # rates and status
+        base_s, base = self._rate_base
+        if now - base_s >= RATE_WINDOW_S:
+            dt = now - base_s
+            self._rates = {k: (v - base.get(k, 0)) / dt for k, v in self._counts.items()}
+            self._rate_base = (now, dict(self._counts))
+        if now >= self._next_status_s:
+            self._publish_status()
+
+    def _watchdog_main(self) -> None:
+        """The watchdog's own thread: wakes every :data:`WATCHDOG_POLL_S` whatever the router is doing.
+
+        Under a CPU-bound event loop every GIL hand-over costs up to the interpreter's switch
+        interval (5 ms), and the router needs several per frame, so it falls behind; this thread
+        needs one per wake-up, so the trip and the first DO_SET_MODE go out on time.
+        """
+        try:
+            while not self._stop.wait(WATCHDOG_POLL_S):
+                self._watch(time.monotonic())
+        except BaseException as exc:
+            self.error = exc
+            log.exception("watchdog thread failed")
+            self._emit("error", f"{type(exc).__name__}: {exc}")
+
+    def _watch(self, now: float) -> None:
+        st = self._state
         trip = None
         with self._lock:
             if self._gate is Gate.ENGAGED:
@@ -843,24 +884,9 @@ class VehicleLink:
                 self.request_modes(self.fallback_chain, f"watchdog ({trip})")
             self._publish_status()
             self._emit("watchdog_trip", trip)
-        if self._replay_hb.is_set() and self._last_hb_buf is not None and self._msock is not None:
-            self._replay_hb.clear()
-            try:
-                self._msock.sendto(self._last_hb_buf, ("127.0.0.1", self.mavsdk_port))
-            except OSError as exc:
-                log.debug("heartbeat replay failed: %s", exc)
-        # mode request
         req = self._req
         if req is not None:
             self._service_request(req, now)
-        # rates and status
-        base_s, base = self._rate_base
-        if now - base_s >= RATE_WINDOW_S:
-            dt = now - base_s
-            self._rates = {k: (v - base.get(k, 0)) / dt for k, v in self._counts.items()}
-            self._rate_base = (now, dict(self._counts))
-        if now >= self._next_status_s:
-            self._publish_status()
 
     def _service_request(self, req: _ModeRequest, now: float) -> None:
         st = self._state
@@ -869,21 +895,26 @@ class VehicleLink:
             return
         if now - req.started_s > MODE_REQUEST_TIMEOUT_S or req.idx >= len(req.chain):
             with self._lock:
-                if self._req is req:
-                    self._req = None
+                if self._req is not req:
+                    return
+                self._req = None
             detail = f"{req.reason}: no fallback mode accepted ({', '.join(req.results) or 'no answer'})"
             if not req.future.done():
                 req.future.set_exception(RuntimeError(detail))
             self._emit("mode_request", detail)
             return
-        if now < req.next_send_s:
-            return
-        if req.sends >= MODE_SENDS_PER_STEP:
-            req.idx += 1
-            req.sends = 0
-            if req.idx >= len(req.chain):
+        with self._lock:
+            if now < req.next_send_s:
                 return
-        mode = req.chain[req.idx]
+            if req.sends >= MODE_SENDS_PER_STEP:
+                req.idx += 1
+                req.sends = 0
+                if req.idx >= len(req.chain):
+                    return
+            mode = req.chain[req.idx]
+            sends = req.sends
+            req.sends += 1
+            req.next_send_s = now + MODE_RETRY_S
         base = base_mode_for(mode, st.armed) & (1 | 128)
         target = self._target_system if self._target_system is not None else 1
         self._send_own(
@@ -891,7 +922,7 @@ class VehicleLink:
                 target,
                 1,
                 mavlink2.MAV_CMD_DO_SET_MODE,
-                req.sends,
+                sends,
                 float(base),
                 float(mode.main),
                 float(mode.sub),
@@ -902,8 +933,6 @@ class VehicleLink:
             )
         )
         self.n["mode_commands"] += 1
-        req.sends += 1
-        req.next_send_s = now + MODE_RETRY_S
 
     def _publish_status(self) -> None:
         self._next_status_s = time.monotonic() + LINK_STATUS_PERIOD_S

@@ -35,6 +35,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from smbus2 import SMBus, i2c_msg
+
 from flightstack.core.bus import Latest
 from flightstack.core.types import FlowSample, RangeSample
 
@@ -129,7 +131,17 @@ def decode_integral_frame(data: bytes) -> I2cIntegralFrame | None:
 
 
 def decode_register0(data: bytes) -> tuple[I2cFrame | None, I2cIntegralFrame | None]:
-    """Decode a read from register 0x00: the 22-byte frame followed by the integral frame."""
+    """Decode a read from register 0x00: the 22-byte frame followed by the integral frame.
+
+    Parameters
+    ----------
+    data : bytes
+        47 to 50 bytes (22 + the integral frame with or without its padding).
+
+    Returns
+    -------
+    (I2cFrame or None, I2cIntegralFrame or None)
+    """
     if not FRAME_SIZE + INTEGRAL_DATA_SIZE <= len(data) <= FRAME_SIZE + INTEGRAL_STRUCT_SIZE:
         return None, None
     return decode_frame(data[:FRAME_SIZE]), decode_integral_frame(data[FRAME_SIZE:])
@@ -163,7 +175,15 @@ def flow_from_integral(f: I2cIntegralFrame, t_s: float, *, rotation_yaw_rad: flo
 
 
 def range_from_integral(f: I2cIntegralFrame, t_s: float) -> RangeSample:
-    """RangeSample taken ``sonar_age_s`` before ``t_s`` (0 m is the firmware's "invalid")."""
+    """RangeSample taken ``sonar_age_s`` before ``t_s`` (0 m is the firmware's "invalid").
+
+    Parameters
+    ----------
+    f : I2cIntegralFrame
+        Decoded frame.
+    t_s : float
+        Flight-clock time of the readout, s.
+    """
     return RangeSample(t_s - f.sonar_age_s, f.ground_distance_m, RANGE_MIN_M, RANGE_MAX_M)
 
 
@@ -175,6 +195,17 @@ def flow_from_frame(f: I2cFrame, t_s: float, integration_time_s: float, *,
     ``main.c``: velocity = -pixel_flow / f / dt * distance, whose x equals ``integrated_y`` rate
     times distance), so ``integrated_x = -v_y / d * dt``, ``integrated_y = v_x / d * dt`` with zero
     gyro integrals (already compensated).
+
+    Parameters
+    ----------
+    f : I2cFrame
+        Decoded 22-byte frame.
+    t_s : float
+        Flight-clock time of the readout, s.
+    integration_time_s : float
+        Interval the velocity stands for (time since the previous readout), s.
+    rotation_yaw_rad : float
+        Sensor-to-body mounting yaw.
     """
     d = f.ground_distance_m
     if not d > 0.0 or not integration_time_s > 0.0:
@@ -217,8 +248,6 @@ class Px4FlowI2cReader:
         if register not in (REG_FRAME, REG_INTEGRAL):
             raise ValueError(f"register must be 0x00 or 0x16, got {register:#x}")
         if isinstance(bus, (int, str)):
-            from smbus2 import SMBus
-
             self._bus: Any = SMBus(bus)
             self._owns_bus = True
         else:
@@ -250,8 +279,6 @@ class Px4FlowI2cReader:
         -------
         (FlowSample or None, RangeSample or None)
         """
-        from smbus2 import i2c_msg
-
         self._n["reads"] += 1
         wr = i2c_msg.write(self.address, [self.register])
         rd = i2c_msg.read(self.address, self.read_len)
@@ -276,7 +303,13 @@ class Px4FlowI2cReader:
         return flow, range_from_integral(integral, t)
 
     def poll(self, t_s: float) -> bool:
-        """:meth:`read` and publish to ``flow`` / ``range``; True when a sample was published."""
+        """:meth:`read` and publish to ``flow`` / ``range``; True when a sample was published.
+
+        Parameters
+        ----------
+        t_s : float
+            Flight-clock time of the read, s.
+        """
         flow, rng = self.read(t_s)
         if flow is not None:
             self.flow.publish(flow)
@@ -288,7 +321,13 @@ class Px4FlowI2cReader:
 
     async def run(self, period_s: float = 0.01) -> None:
         """Poll every ``period_s`` (PX4: 10 ms .. 1 s) until :meth:`close`; the blocking ioctl runs
-        in a worker thread so the event loop never waits on the bus."""
+        in a worker thread so the event loop never waits on the bus.
+
+        Parameters
+        ----------
+        period_s : float
+            Poll period, s.
+        """
         clock = self._clock
         if clock is None:
             raise ValueError("Px4FlowI2cReader.run needs a clock (pass clock= to the constructor)")

@@ -21,8 +21,10 @@ Units (protocols.md B.3, MAVLink ``common.xml``):
   inside OPTICAL_FLOW_RAD is published as the range (sampled ``time_delta_distance_us`` earlier;
   the same sonar reading repeated in the next flow message is not published twice).
 
-Sample times: MAVLink ``time_usec`` is the camera's boot clock, so samples are stamped with the
-flight clock at arrival minus a configured latency. A FlowSample's time is the end of its
+Sample times: MAVLink ``time_usec`` / ``time_boot_ms`` are the sender's boot clock. They are
+mapped onto the flight clock (arrival time minus a configured latency) with a minimum-delay offset
+(:class:`SensorClock`), so messages that arrive together keep their own spacing; a sender whose
+clock does not advance is stamped with its arrival. A FlowSample's time is the end of its
 integration interval (the camera sends the message when the interval closes).
 
 Malformed input (bad CRC, garbage between frames, truncated frames) is dropped and counted by the
@@ -147,9 +149,79 @@ def range_from_distance_sensor(msg: Any, t_s: float) -> RangeSample:
 
 
 def range_from_optical_flow_rad(msg: Any, t_s: float) -> RangeSample:
-    """RangeSample from the distance inside OPTICAL_FLOW_RAD, taken ``time_delta_distance_us`` earlier."""
+    """RangeSample from the distance inside OPTICAL_FLOW_RAD, taken ``time_delta_distance_us`` earlier.
+
+    Parameters
+    ----------
+    msg : MAVLink_optical_flow_rad_message
+        Decoded message (``distance`` m, negative = unknown).
+    t_s : float
+        Flight-clock time of the flow message, s.
+    """
     t_taken = t_s - int(msg.time_delta_distance_us) * 1e-6
     return RangeSample(t_taken, float(msg.distance), RANGE_MIN_M, RANGE_MAX_M)
+
+
+class SensorClock:
+    """Maps a sender's boot clock (``time_usec``, ``time_boot_ms``) onto the flight clock.
+
+    The offset is the smallest ``arrival - sensor_time`` seen (the least-delayed message, as a
+    timesync does), allowed to creep up by ``DRIFT`` s/s for crystal drift, and reset when the
+    sender reboots (its clock goes back) or the offset jumps by more than ``RESET_S``. Samples in
+    one burst (several messages in one read) thus keep their own spacing. A clock that does not
+    advance (a sender writing 0) is not used: the arrival time is.
+    """
+
+    DRIFT = 1e-4
+    RESET_S = 1.0
+
+    def __init__(self) -> None:
+        self.offset_s: float | None = None
+        self._prev_sensor_s: float | None = None
+        self._t_update_s = 0.0
+        self._stuck = False
+
+    def observe(self, sensor_s: float, t_arrival_s: float) -> None:
+        """Learn from one message's sensor time and arrival time (call for all of a burst first).
+
+        Parameters
+        ----------
+        sensor_s : float
+            The message's own timestamp (sender's boot clock), s.
+        t_arrival_s : float
+            Flight-clock arrival time (minus the configured latency), s.
+        """
+        prev = self._prev_sensor_s
+        if prev is not None and sensor_s == prev:
+            self._stuck = True
+            return
+        self._stuck = False
+        self._prev_sensor_s = sensor_s
+        cand = t_arrival_s - sensor_s
+        off = self.offset_s
+        if off is None or (prev is not None and sensor_s < prev) or abs(cand - off) > self.RESET_S:
+            off = cand
+        else:
+            crept = off + self.DRIFT * max(t_arrival_s - self._t_update_s, 0.0)
+            off = cand if cand < crept else crept
+        self.offset_s = off
+        self._t_update_s = t_arrival_s
+
+    def to_flight(self, sensor_s: float, t_arrival_s: float) -> float:
+        """Flight-clock time of a sensor timestamp that arrived at ``t_arrival_s`` (never later).
+
+        Parameters
+        ----------
+        sensor_s : float
+            The message's own timestamp (sender's boot clock), s.
+        t_arrival_s : float
+            Flight-clock arrival time (minus the configured latency), s.
+        """
+        off = self.offset_s
+        if off is None or self._stuck:
+            return t_arrival_s
+        t = sensor_s + off
+        return t if t < t_arrival_s else t_arrival_s
 
 
 class Px4FlowMavlinkDecoder:
@@ -171,6 +243,8 @@ class Px4FlowMavlinkDecoder:
         self._seen_rad = False
         self._seen_distance_sensor = False
         self._legacy_prev_us: int | None = None
+        self._flow_clock = SensorClock()
+        self._range_clock = SensorClock()
         self._last_flow_range: tuple[float, float] | None = None
         self._n = dict.fromkeys(
             (
@@ -199,7 +273,15 @@ class Px4FlowMavlinkDecoder:
         n = self._n
         n["bytes"] += len(data)
         out: list[FlowSample | RangeSample] = []
-        for msg in self._frames(data):
+        msgs = self._frames(data)
+        # the least-delayed message of a burst is its last: learn the clock offsets first
+        for msg in msgs:
+            kind = msg.get_type()
+            if kind == "OPTICAL_FLOW_RAD" or (kind == "OPTICAL_FLOW" and not self._seen_rad):
+                self._flow_clock.observe(int(msg.time_usec) * 1e-6, t_s)
+            elif kind == "DISTANCE_SENSOR":
+                self._range_clock.observe(int(msg.time_boot_ms) * 1e-3, t_s)
+        for msg in msgs:
             kind = msg.get_type()
             n["messages"] += 1
             if kind == "OPTICAL_FLOW_RAD":
@@ -212,7 +294,8 @@ class Px4FlowMavlinkDecoder:
                     n["distance_sensor_not_down"] += 1
                     continue
                 self._seen_distance_sensor = True
-                out.append(range_from_distance_sensor(msg, t_s))
+                t_r = self._range_clock.to_flight(int(msg.time_boot_ms) * 1e-3, t_s)
+                out.append(range_from_distance_sensor(msg, t_r))
             else:
                 n["other_messages"] += 1
         return out
@@ -278,6 +361,7 @@ class Px4FlowMavlinkDecoder:
         if not self._wanted(msg):
             return
         self._seen_rad = True
+        t_s = self._flow_clock.to_flight(int(msg.time_usec) * 1e-6, t_s)
         f = flow_from_optical_flow_rad(msg, t_s, rotation_yaw_rad=self.rotation_yaw_rad)
         if not all(math.isfinite(v) for v in (f.integrated_x_rad, f.integrated_y_rad, f.integrated_xgyro_rad,
                                               f.integrated_ygyro_rad, f.integrated_zgyro_rad)):
@@ -308,6 +392,7 @@ class Px4FlowMavlinkDecoder:
         dt = LEGACY_DEFAULT_INTERVAL_S
         if prev is not None and 0 < t_us - prev <= _LEGACY_MAX_INTERVAL_S * 1e6:
             dt = (t_us - prev) * 1e-6
+        t_s = self._flow_clock.to_flight(t_us * 1e-6, t_s)
         f = flow_from_optical_flow(msg, t_s, dt, rotation_yaw_rad=self.rotation_yaw_rad)
         if f is None:
             n["optical_flow_no_distance"] += 1
@@ -371,8 +456,12 @@ class Px4FlowMavlinkSource:
 
     async def connect(self) -> None:
         """Open the link. Raises BackendUnreachable when it cannot be opened."""
+        # imported here, not at module import: mavutil fixes its MAVLink version from MAVLINK20 in
+        # the environment when first imported, which should not be a side effect of importing us
         from pymavlink import mavutil
 
+        if self._conn is not None:
+            self._drop_link()
         try:
             conn = mavutil.mavlink_connection(self.url, baud=self.baud, source_system=1,
                                               source_component=MAV_COMP_ID_ONBOARD_COMPUTER)

@@ -24,28 +24,41 @@ information x, y are estimated by integrating the velocity data. The vertical ve
 estimated through differentiating the ultrasonic sensor measurement z." The body velocity is
 rotated by the heading only (the paper's small-angle pipeline) and integrated per sample; the
 reported velocity is low-passed (the camera's own BFLOW_LP_FIL); z is the tilt-compensated sonar
-height after outlier rejection, z_dot its filtered derivative. Through the sonar's dead zone
-(below 0.3 m at take-off and landing) z is carried by the vertical model
-``z_ddot = g - T cos(roll) cos(pitch) / m`` on the commanded thrust.
+height after outlier rejection, z_dot its filtered derivative. The camera gyro's offset is
+removed as the camera firmware does (PX4-Flow ``gyro.c`` "offset elimination": its long-term mean,
+learnt first on the ground). Through the sonar's dead zone (below 0.3 m at take-off and landing)
+z is carried by the vertical model ``z_ddot = g - k T cos(roll) cos(pitch) / m`` on the commanded
+thrust, with ``k`` the effective/commanded thrust ratio learnt in sonar-covered hover (1 before
+the first hover). The model is open loop: a sonar still reading below its minimum holds it there,
+and the first valid reading above the minimum re-initialises z.
 
 ``fused`` mode
 --------------
 Three decoupled 3-state Kalman filters, one per NED axis, state (position, velocity,
-accelerometer bias). Prediction: the IMU specific force rotated into NED plus gravity.
-Updates: NED velocity from flow (body velocity above, rotated with the full attitude, its body-z
-component taken from the estimate), sonar height. The flow noise is EKF2's quality-interpolated
-R (``calcOptFlowMeasVar``), innovations are gated (EKF2_OF_GATE 3 SD), and each measurement is
-compared with the state *at the time it was taken* (a short IMU-rate history; corrections applied
-since are carried by a running offset, so the history never has to be rewritten). Decoupling is
-exact for the flow update when the flow noise is the same on both sensor axes (it is: the
-rotation of an isotropic covariance stays isotropic); it drops the small yaw coupling of the
-bias states, which their random walk absorbs. The flow camera's gyro bias is tracked against the
-increments of the vehicle's roll/pitch estimate, which is drift-free, so it stays right even when
-the IMU gyro itself is biased; on the ground the gyro mean is the bias.
+accelerometer bias). Prediction: the IMU specific force rotated into NED plus gravity
+(trapezoidal over each IMU step). Updates: NED velocity from flow (body velocity above, rotated
+with the full attitude, its body-z component taken from the estimate), sonar height. The flow
+noise is EKF2's quality-interpolated R (``calcOptFlowMeasVar``), innovations are gated (EKF2_OF_GATE
+3 SD), and each measurement is compared with the state *at the time it was taken* (a short
+IMU-rate history; corrections applied since are carried by a running offset, so the history never
+has to be rewritten). Decoupling is exact for the flow update when the flow noise is the same on
+both sensor axes (the rotation of an isotropic covariance stays isotropic); it drops the small yaw
+coupling of the bias states, which their random walk absorbs. The flow camera's gyro bias is
+tracked against the increments of the vehicle's roll/pitch estimate, which is drift-free, so it
+stays right in any manoeuvre and even when the IMU gyro itself is biased. On the ground the
+accelerometer bias is learnt (the vehicle is at rest); through the dead zone z rides on the
+accelerometer. When flow returns after a gap the position is decorrelated from the velocity, so
+the first updates correct the velocity without making the position jump.
 
-Both modes reject and count low-quality, stale and non-finite samples, carry a health flag with
-a reason and 1-sigma confidences, know "on ground" (z = 0) from the runtime, and re-zero x, y
-only on an explicit ``reset_xy``.
+Both modes
+----------
+Low-quality, stale (older than the newest IMU sample by more than ``*_stale_s``, or not newer
+than the last one of its kind), non-finite, over-rate and over-tilt samples are rejected and
+counted (:meth:`Estimator.stats`). The estimate carries ``healthy`` with a reason (``REASON_*``)
+and 1-sigma confidences (fused: the covariance; paper: a heuristic equivalent). The runtime says
+when the vehicle is on the ground (z = 0 known, flow and sonar not needed) and re-zeros x, y
+explicitly with ``reset_xy``. The floor at z = 0 bounds the vertical estimate; reaching it while
+descending latches a touchdown until a real climb, a valid sonar reading or the runtime's call.
 """
 
 from __future__ import annotations
@@ -527,10 +540,11 @@ class Estimator:
                         self._z = z0 if z0 < 0.0 else 0.0
                 if t - self._t_dz_start <= p.dead_zone_max_s:
                     self._t_range_ok = t
-                if self._height() > lo:
-                    # The sonar says "below my minimum": an open-loop bridge (paper's thrust model
-                    # with a mass or thrust mismatch) that climbs past it is wrong. Hold it there,
-                    # so a vehicle slow to lift off is not reported far above the floor.
+                if not self._fused and self._height() > lo:
+                    # The sonar says "below my minimum": paper's open-loop thrust model (with a
+                    # mass or thrust mismatch) that climbs past it is wrong. Hold it there, so a
+                    # vehicle slow to lift off is not reported far above the floor. (The fused
+                    # height is the accelerometer's, better than one reading that may be a spike.)
                     self._clamp_height(lo)
             else:
                 n["range_out_of_range"] += 1
@@ -693,7 +707,20 @@ class Estimator:
         )
 
     def stats(self) -> dict[str, int]:
-        """Counters since construction: accepted/rejected samples by kind and reason, resets."""
+        """Counters since construction (a fresh dict).
+
+        ``imu/flow/range_accepted``; ``rejected_low_quality`` (flow below min_flow_quality),
+        ``rejected_stale`` (any kind; split in ``stale_imu/flow/range``), ``rejected_nonfinite``
+        (any kind), ``rejected_flow_interval``, ``rejected_flow_rate`` (beyond
+        flow_max_rate_rad_s), ``rejected_tilt`` (flow or sonar beyond max_tilt_rad),
+        ``rejected_no_attitude`` (before the first IMU sample); ``flow_below_min_height`` (not
+        used near the floor, not a fault), ``flow_innovation_rejected`` and ``flow_resets``
+        (fused gate); ``range_out_of_range`` (0, beyond max, or below min away from the floor),
+        ``range_dead_zone`` (below-minimum readings while bridging), ``range_outliers`` and
+        ``range_resets`` (gate, consistent-outlier re-initialisations); ``dead_zone_entries``,
+        ``imu_dt_clamped``, ``history_underrun`` (a measurement older than the kept history),
+        ``xy_resets``, ``thrust_rejected``.
+        """
         return dict(self._n)
 
     @property
@@ -778,19 +805,10 @@ class Estimator:
         return -(self._kz[0] if self._fused else self._z)
 
     def _clamp_height(self, h_max: float) -> None:
-        """Bring the height estimate down to ``h_max`` and stop a climb (both modes)."""
-        if self._fused:
-            kz = self._kz
-            dz = -h_max - kz[0]
-            kz[0] += dz
-            self._cz += dz
-            if kz[1] < 0.0:
-                self._cvz -= kz[1]
-                kz[1] = 0.0
-        else:
-            self._z = -h_max
-            if self._vz < 0.0:
-                self._vz = 0.0
+        """Paper: bring the thrust model's height down to ``h_max`` and stop its climb."""
+        self._z = -h_max
+        if self._vz < 0.0:
+            self._vz = 0.0
 
     def _set_ground_state(self) -> None:
         """On the ground: z = 0, at rest; x, y where they are."""

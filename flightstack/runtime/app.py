@@ -126,6 +126,7 @@ class Flight:
         self._stop_requests = 0
         self._land_requested = False
         self._control_rejects = 0
+        self._was_autonomous = False
         self._done = False
         self._last_tau = (math.nan, math.nan, math.nan)
         self._last_att_ude = (math.nan, math.nan, math.nan)
@@ -429,24 +430,45 @@ class Flight:
 
     # ------------------------------------------------------------------ watchdog
     async def _watchdog_loop(self) -> None:
-        """Independent of the position loop: notices it (or the attitude thread) stalling."""
+        """Independent of the position loop: runs the supervisor too, so a stalled position
+        loop (or attitude thread) is noticed and autonomy dropped within the rule's deadline."""
         period = 1.0 / WATCHDOG_RATE_HZ
-        limit = self.c.loop_stall_s
+        c = self.c
         while not self._done:
             await asyncio.sleep(period)
             now = self.now()
             if self._att_thread is not None and self._att_thread.error is not None:
                 raise RuntimeError(f"attitude thread failed: {self._att_thread.error!r}")
-            age = now - self.pos_stats.last_tick_s
-            if self._autonomous and age > limit:
-                self._autonomous = False
-                mt = self.mission_time(now)
-                self.event(mt, "failsafe", f"loop_stall position loop silent {age * 1e3:.0f} ms")
-                if "loop_stall" not in self.outcome.failsafes:
-                    self.outcome.failsafes.append("loop_stall")
-                self._set_mode_direct("manual", "loop stall: autonomy dropped")
-                await self.backend.release_control()
-                self.c.supervisor_force_manual(mt, "loop_stall")
+            if now - self.pos_stats.last_tick_s <= 1.5 / POSITION_RATE_HZ:
+                continue  # the position loop is alive and runs the supervisor itself
+            mt = self.mission_time(now)
+            est = c.estimator.estimate(now)
+            decision = c.supervisor_update(self._supervisor_inputs(now, est))
+            self._apply_decision(mt, decision)
+            await self._set_autonomy(bool(decision.autonomous) and self._autonomous_allowed(), mt, est)
+
+    async def _set_autonomy(self, autonomous: bool, mt: float, est: StateEstimate) -> None:
+        """Hand control to the pilot at once, or take it back bumplessly (after the gate)."""
+        if autonomous == self._was_autonomous:
+            self._autonomous = autonomous
+            return
+        c = self.c
+        b = self.backend
+        self._was_autonomous = autonomous
+        self._autonomous = autonomous
+        if not autonomous:
+            await b.release_control()
+            # the pilot flies: pause the mission clock (the reference is not flown)
+            c.runner.hold(mt, est, manual=True)
+            c.runner_holding = True
+        else:
+            if hasattr(b, "resume_control"):
+                await b.resume_control()
+            self._engage(est)
+            # re-plan from where the pilot left the vehicle (no jump), then hold/resume as the
+            # supervisor's mode says
+            c.runner.resume(mt, est)
+            c.runner_holding = False
 
     # ------------------------------------------------------------------ position loop
     def _supervisor_inputs(self, now_s: float, est: StateEstimate) -> Any:
@@ -467,9 +489,9 @@ class Flight:
             link=b.link.get(),
             rc=b.rc.get(),
             battery_v=bat.voltage_v if bat else math.nan,
-            attitude_loop_age_s=(now_s - self.att_stats.last_tick_s)
-            if b.command_level is CommandLevel.MOTOR and self.att_stats.ticks
-            else 0.0,
+            attitude_loop_age_s=((now_s - self.att_stats.last_tick_s) if self.att_stats.ticks else 0.0)
+            if b.command_level is CommandLevel.MOTOR
+            else None,
             position_loop_age_s=(now_s - self.pos_stats.last_tick_s) if self.pos_stats.ticks else 0.0,
             armed=self._mode != "disarmed",
             on_ground=truth.on_ground if truth is not None else self._mode in ("disarmed", "armed"),
@@ -498,7 +520,7 @@ class Flight:
             deadline_total = min(deadline_total, self.max_duration_s)
         freeze_windows = c.freeze_windows
         tick_hook = self.hooks.get("position_tick")
-        was_autonomous = True
+        self._was_autonomous = True
         self._autonomous = True
         while not self._done:
             deadline = t0 + k * period
@@ -528,16 +550,7 @@ class Flight:
             decision = c.supervisor_update(self._supervisor_inputs(now, est))
             self._apply_decision(mt, decision)
             autonomous = bool(decision.autonomous) and self._autonomous_allowed()
-            if autonomous != was_autonomous:
-                if not autonomous:
-                    await b.release_control()
-                else:
-                    if hasattr(b, "resume_control"):
-                        await b.resume_control()
-                    self._engage(est)
-                    c.runner.resume(mt, est)
-                was_autonomous = autonomous
-            self._autonomous = autonomous
+            await self._set_autonomy(autonomous, mt, est)
             mode = self._mode
             if mode == "emergency":
                 await b.disarm()
@@ -558,7 +571,7 @@ class Flight:
                 self.event(mt, "phase", f"{prev_phase}->{ms.phase} ({ms.segment})")
                 if ms.phase == "mission" and prev_phase == "takeoff":
                     self._apply_decision(mt, c.supervisor_handle(mt, "TAKEOFF_DONE"))
-                elif ms.phase == "land":
+                elif ms.phase == "land" and self._mode == "mission":
                     self._apply_decision(mt, c.supervisor_handle(mt, "MISSION_DONE"))
                 elif ms.phase == "done":
                     self._apply_decision(mt, c.supervisor_handle(mt, "TOUCHDOWN"))

@@ -131,7 +131,6 @@ class Components:
             fence_y_max_m=g.y_max_m,
             fence_alt_max_m=g.max_altitude_m,
         )
-        self.loop_stall_s = self.supervisor_params.position_loop_timeout_s
         self.supervisor = Supervisor(self.supervisor_params)
         self.backend_has_rc = True
         self._Event = __import__("flightstack.safety.modes", fromlist=["Event"]).Event
@@ -152,9 +151,6 @@ class Components:
 
     def supervisor_update(self, inputs: Any) -> Any:
         return self.supervisor.update(inputs)
-
-    def supervisor_force_manual(self, mt: float, reason: str) -> Any:
-        return self.supervisor.handle(mt, self._Event.FAILSAFE_MANUAL, reason)
 
     def describe(self) -> dict[str, Any]:
         return {

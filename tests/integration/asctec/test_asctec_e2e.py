@@ -40,7 +40,7 @@ def _mission(
     for seg in spec["segments"]:
         if "hover" in seg:
             seg["hover"]["duration_s"] = hover_s
-    spec["expect"] = {"window_s": list(window)}
+    spec["expect"] = {"no_failsafe": True}
     if pilot:
         spec["pilot"] = pilot
     p = tmp / f"{name}.yaml"
@@ -182,8 +182,8 @@ def test_serial_enable_off_mid_flight_shows_manual(tmp_path):
     assert manual, f"no manual rows; exit {r.returncode}\n{r.stderr}"
     t_manual = manual[0]
     # the emulator's script counts from the motor start; the mission clock starts when arm()
-    # returns, ~0.3 s later (the neutral stick hold after the start sequence)
-    assert 6.5 <= t_manual <= 7.3
+    # returns, once LL_STATUS shows the motors on (one or two poll cycles later)
+    assert 6.8 <= t_manual <= 7.3
     # while the switch is off nothing flies the mission
     assert not [x for x in rows if 7.3 <= float(x["t_s"]) <= 9.5 and x["mode"] == "mission"]
     ev = _events(log)
@@ -233,3 +233,37 @@ def test_pty_closed_mid_flight_exit_3_log_complete(tmp_path):
     assert float(rows[-1]["t_s"]) > 6.0
     ev = _events(log)
     assert any("link" in (e["event"] + e["detail"]).lower() for e in ev)
+
+
+@pytest.mark.parametrize(("mode", "baud"), [("ll", 57600), ("hl", 921600)])
+def test_probe_cli_shows_decoded_values_and_link_stats(mode, baud):
+    from sim_backend.config import default_sim_config
+
+    port = free_udp_port()
+    proc, pty = _start_vehicle(mode, baud, port, extra=("--seed", "3"))
+    try:
+        # the heading is the emulator's initial one (0); attitude level, battery full, RC centred
+        r = subprocess.run(
+            [*FLIGHTSTACK, "probe", f"asctec:{pty}?mode={mode}&baud={baud}", "--seconds", "2", "--json"],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=60,
+            env=_env(),
+        )
+    finally:
+        _stop(proc)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert abs(out["roll_deg"]) < 2.0 and abs(out["pitch_deg"]) < 2.0 and abs(out["yaw_deg"]) < 2.0
+    assert out["battery_v"] == pytest.approx(default_sim_config().battery.full_voltage_v, abs=0.1)
+    assert out["rc"]["present"] and not out["rc"]["override"]
+    rates = out["rates_hz"]
+    if mode == "ll":
+        assert rates["poll"] == pytest.approx(34.0, rel=0.1)
+        assert rates["imu"] == pytest.approx(34.0, rel=0.15)
+        assert rates["command"] == 0.0  # probe commands nothing
+    else:
+        assert rates["imu"] == pytest.approx(200.0, rel=0.15)
+        assert rates["rc"] == pytest.approx(100.0, rel=0.15)
+        assert rates["command"] == 0.0

@@ -411,17 +411,31 @@ def test_thrust_map_hover_and_limits():
     assert m.cmd_to_thrust_n(1200) == pytest.approx(w)
 
 
-def test_thrust_map_refines_towards_true_hover():
-    # given a plant whose true hover command is 1380 (heavier, weaker rotors than nominal)
-    m = ll.HoverThrustMap(ll.HoverThrustParams(hover_cmd=1130.0, mass_kg=0.675, tau_s=2.0))
-    true_hover = 1380.0
-    dt = 0.01
+def _hover_20s(m: ll.HoverThrustMap, true_hover: float) -> None:
     for _ in range(2000):  # 20 s of hover at 100 Hz
         cmd = round(true_hover)  # what the closed loop (UDE integral action) ends up sending at hover
-        acc_z = -G * cmd / true_hover
-        m.update(cmd, acc_z, dt, airborne=True)
-    assert m.hover_cmd == pytest.approx(true_hover, rel=0.01)
+        m.update(cmd, -G * cmd / true_hover, 0.01, airborne=True)
+
+
+def test_thrust_map_learns_in_flight_applies_at_next_arm():
+    # given a plant whose true hover command is 1380 (heavier, weaker rotors than nominal)
+    m = ll.HoverThrustMap(ll.HoverThrustParams(hover_cmd=1130.0, mass_kg=0.675, tau_s=2.0))
+    _hover_20s(m, 1380.0)
+    assert m.estimate == pytest.approx(1380.0, rel=0.01)
     assert m.updates > 0
+    assert m.hover_cmd == 1130.0  # the map does not move under the controller in flight
+    assert m.apply()
+    assert m.hover_cmd == pytest.approx(1380.0, rel=0.01)
+    assert m.thrust_to_cmd(0.675 * G) == pytest.approx(1380, abs=15)
+    assert not m.apply()
+
+
+def test_thrust_map_apply_in_flight_option():
+    m = ll.HoverThrustMap(
+        ll.HoverThrustParams(hover_cmd=1130.0, mass_kg=0.675, tau_s=2.0, apply_in_flight=True)
+    )
+    _hover_20s(m, 1380.0)
+    assert m.hover_cmd == pytest.approx(1380.0, rel=0.01)
 
 
 def test_thrust_map_ignores_ground_and_implausible_samples():
@@ -430,14 +444,14 @@ def test_thrust_map_ignores_ground_and_implausible_samples():
     assert not m.update(1200, -0.2 * G, 0.01, airborne=True)  # free fall-ish: not thrust
     assert not m.update(300, -G, 0.01, airborne=True)  # far from hover: outside the window
     assert not m.update(1200, float("nan"), 0.01, airborne=True)
-    assert m.hover_cmd == 1200.0
+    assert m.estimate == 1200.0 and m.updates == 0
 
 
 def test_thrust_map_bounded():
     m = ll.HoverThrustMap(ll.HoverThrustParams(hover_cmd=1200.0, mass_kg=0.7, tau_s=0.1, bound_frac=0.2))
     for _ in range(1000):
-        m.update(round(m.hover_cmd * 1.25), -G * 0.8, 0.01, airborne=True)
-    assert m.hover_cmd == pytest.approx(1440.0)
+        m.update(round(m.estimate * 1.25), -G * 0.8, 0.01, airborne=True)
+    assert m.estimate == pytest.approx(1440.0)
 
 
 @pytest.mark.parametrize("kw", [{"hover_cmd": 0.0}, {"hover_cmd": 5000.0}, {"mass_kg": -1.0}, {"tau_s": 0.0}])

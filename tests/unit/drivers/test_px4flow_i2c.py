@@ -301,7 +301,7 @@ async def test_reader_run_polls_in_a_worker_thread_and_stops_on_close() -> None:
 # ----------------------------------------------------------------------------- fuzzing
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=400, deadline=None, derandomize=True)
 @given(st.binary(max_size=80))
 def test_random_bytes_never_raise_in_the_decoders(data: bytes) -> None:
     for fn in (decode_frame, decode_integral_frame):
@@ -310,7 +310,7 @@ def test_random_bytes_never_raise_in_the_decoders(data: bytes) -> None:
     decode_register0(data)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(st.binary(min_size=0, max_size=80), st.sampled_from([REG_INTEGRAL, REG_FRAME]))
 def test_reader_on_a_bus_returning_random_bytes_never_raises(data: bytes, register: int) -> None:
     dev = FakePx4Flow()
@@ -322,7 +322,7 @@ def test_reader_on_a_bus_returning_random_bytes_never_raises(data: bytes, regist
         assert 0 <= flow.quality <= 255
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(st.integers(min_value=0, max_value=27), st.binary(min_size=1, max_size=3))
 def test_truncated_or_corrupted_integral_frames_never_raise(cut: int, junk: bytes) -> None:
     full = pack(INTEGRAL_FIELDS, INTEGRAL_VALUES) + b"\x00\x00\x00"

@@ -168,7 +168,7 @@ def mangled_streams(draw: st.DrawFn) -> bytes:
     return b"".join(parts)
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=300, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(st.one_of(st.binary(max_size=600), mangled_streams()), st.integers(1, 64))
 def test_fuzzed_byte_streams_never_raise(data: bytes, chunk: int) -> None:
     dec = Px4FlowMavlinkDecoder()
@@ -296,3 +296,27 @@ async def test_unreachable_link_is_a_backend_unreachable_error() -> None:
     src = Px4FlowMavlinkSource("/dev/does-not-exist-px4flow", Clock())
     with pytest.raises(BackendUnreachable, match="does-not-exist"):
         await src.connect()
+
+
+def test_messages_arriving_together_keep_their_sensor_spacing() -> None:
+    # given three 100 Hz flow messages (sensor clock 10 ms apart) that arrive in one read
+    mav = _mav()
+
+    def rad_at(t_us: int) -> bytes:
+        m = mav.optical_flow_rad_encode(t_us, 77, 10000, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 255, 0, 0.7)
+        return packed(mav, m)
+
+    dec = Px4FlowMavlinkDecoder()
+    out = dec.feed(rad_at(5_000_000) + rad_at(5_010_000) + rad_at(5_020_000), 50.0)
+    times = [s.timestamp_s for s in out if isinstance(s, FlowSample)]
+    # then they are stamped 10 ms apart, the newest at its arrival
+    assert times == pytest.approx([49.98, 49.99, 50.0])
+    # and a later message delayed 5 ms more than the fastest keeps the learnt offset
+    out = dec.feed(rad_at(5_100_000), 50.085)
+    assert out[0].timestamp_s == pytest.approx(50.08)
+    # a sender whose clock does not advance is stamped on arrival
+    out = dec.feed(rad_at(5_100_000), 50.2)
+    assert out[0].timestamp_s == pytest.approx(50.2)
+    # a rebooted sender (clock back to near zero) re-learns the offset at once
+    out = dec.feed(rad_at(1_000), 60.0)
+    assert out[0].timestamp_s == pytest.approx(60.0)

@@ -121,4 +121,4 @@ def test_closed_loop_take_off_through_dead_zone_with_mass_mismatch(mode: str, ma
     assert r["z_true"] == pytest.approx(-H_REF_M, abs=0.03)
     assert r["z_est"] == pytest.approx(float(r["z_true"]), abs=0.02)
     # and the bridge error is bounded by the sonar's minimum (the model is held below it)
-    assert r["worst_dz_err"] < (0.05 if mode == "fused" else 0.35)
+    assert r["worst_dz_err"] < (0.03 if mode == "fused" else 0.35)
