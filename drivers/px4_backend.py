@@ -29,9 +29,14 @@ Design, PX4 rules and measured figures: docs/px4.md. In short:
   flies as a level descent without a position); ``vehicle`` source: HOLD, then LAND. Take-off,
   landing and the stack's own failsafe landings stay in offboard on the stack's estimate.
 - **Thrust.** ``thrust_norm = thrust_n * hover_norm / (mass_kg g)``; ``hover_norm`` starts at
-  ``hover_thrust_norm`` (default: PX4's ``MPC_THR_HOVER``) and is refined in flight by
-  :class:`HoverThrustEstimator`; the estimate is in ``link_stats()["hover_thrust_norm"]`` and
-  each change of more than 0.01 is logged as a ``px4_hover_thrust`` event.
+  ``hover_thrust_norm`` (default: PX4's ``MPC_THR_HOVER``) and is refined by
+  :class:`HoverThrustEstimator`, which runs in every flight; the estimate is in
+  ``link_stats()["hover_thrust_norm"]`` and each change of more than 0.01 is logged as a
+  ``px4_hover_thrust`` event. By default the refined value is applied at the next ``arm()``:
+  changing the newton-to-PX4 gain during a flight is a slow ramp disturbance to the stack's own
+  integrating z loop (Case II, 30 s: z RMSE 0.010 m with the value fixed in flight, 0.020 m when
+  the map follows a 20 s estimate, 0.029 m with a 1.5 s one; docs/px4.md).
+  ``hover_thrust_online=True`` makes the map follow the estimate during the flight.
 - **Vehicle position source.** ``local_position`` carries LOCAL_POSITION_NED as a
   :class:`StateEstimate` (PX4's EKF2 position/velocity, attitude from the newest ATTITUDE, no
   covariance: ``pos_std_m`` stays 0) for PX4 vehicles whose EKF2 fuses flow, vision or GPS.
@@ -48,11 +53,11 @@ from collections.abc import Callable
 from typing import Any
 
 from mavsdk import LogLevel, log_subscribe
-from mavsdk.autopilot import Autopilot
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkConnectionError
 from mavsdk.asyncio.plugins.action import ActionAsync, ActionError
 from mavsdk.asyncio.plugins.offboard import Attitude, AttitudeRate, OffboardAsync, OffboardError
 from mavsdk.asyncio.plugins.param import ParamAsync, ParamError
+from mavsdk.autopilot import Autopilot
 
 from drivers.px4_params import (
     OFFBOARD_CHECK_PARAMS,
@@ -94,6 +99,8 @@ PRESTREAM_RATE_HZ = 50.0  # setpoints before OFFBOARD (PX4 needs > 2 Hz; observe
 STATE_POLL_S = 0.005  # heartbeat-confirmation polling
 MAV_LANDED_STATE_IN_AIR = 2
 HOVER_LOG_STEP_NORM = 0.01  # log the hover-thrust estimate when it moves by this much
+MAX_SPOOLUP_WAIT_S = 5.0  # COM_SPOOLUP_TIME's own maximum
+MIN_HOVER_SAMPLES = 300  # ~3 s of flight at the position loop's 100 Hz before a learned value is used
 FALLBACK_CHAINS: dict[str, tuple[Px4Mode, ...]] = {
     # PX4 has no position estimate: Altitude mode flies on baro with the pilot's sticks; where
     # the pilot's RC is missing PX4 refuses ALTCTL and LAND descends level (PX4's DESCEND).
@@ -154,7 +161,7 @@ class HoverThrustEstimator:
     )
 
     def __init__(
-        self, prior_norm: float, *, tau_s: float = 1.5, signal_tau_s: float = 0.3, bound_frac: float = 0.5
+        self, prior_norm: float, *, tau_s: float = 5.0, signal_tau_s: float = 0.3, bound_frac: float = 0.5
     ):
         if not 0.05 <= prior_norm <= 0.95:
             raise ConfigError(
@@ -224,7 +231,10 @@ class Px4Backend:
     rate_gain_1_s : attitude-error gain for ``attitude_rate`` [1/s] (PX4's MC_ROLL_P default 6.5)
     check_params : read and judge PX4's offboard-loss/override parameters before arming
     strict_params : treat every parameter warning as a refusal
-    estimate_hover_thrust : refine ``hover_thrust_norm`` online
+    estimate_hover_thrust : run the online hover-thrust estimate
+    hover_thrust_online : map with the estimate as it evolves in flight (default: apply it at the
+        next ``arm()``; see the module docstring for why)
+    wait_spoolup : ``arm()`` returns only after PX4's ``COM_SPOOLUP_TIME`` (streaming idle meanwhile)
     signing_key : 32-byte MAVLink 2 key; the vehicle link is then signed both ways (docs/px4.md)
     on_event : ``on_event(kind, detail)`` for the runtime's event log (called on the event loop)
     """
@@ -251,6 +261,8 @@ class Px4Backend:
         check_params: bool = True,
         strict_params: bool = False,
         estimate_hover_thrust: bool = True,
+        hover_thrust_online: bool = False,
+        wait_spoolup: bool = True,
         signing_key: bytes | None = None,
         on_event: Callable[[str, str], None] | None = None,
     ) -> None:
@@ -293,6 +305,8 @@ class Px4Backend:
         self.check_params = check_params
         self.strict_params = strict_params
         self.estimate_hover_thrust = estimate_hover_thrust
+        self.hover_thrust_online = hover_thrust_online
+        self.wait_spoolup = wait_spoolup
         self.signing_key = signing_key
         self.on_event = on_event
         self.fallback_chain = FALLBACK_CHAINS[position_source]
@@ -301,6 +315,7 @@ class Px4Backend:
             HoverThrustEstimator(hover_thrust_norm) if hover_thrust_norm is not None else None
         )
         self._hover_logged = math.nan
+        self.hover_applied_norm: float | None = hover_thrust_norm  # what the newton map uses
 
         self.imu: Latest[ImuSample] = Latest()
         self.flow: Latest[FlowSample] = Latest()  # the PX4FLOW comes through the --flow source
@@ -521,6 +536,26 @@ class Px4Backend:
                 f"heartbeat still {link.state.mode_name} after {self.confirm_timeout_s:g} s",
             )
 
+    async def _spool_up(self, link: VehicleLink, spoolup_s: float) -> None:
+        """Stream idle until PX4's COM_SPOOLUP_TIME has passed since arming.
+
+        PX4 ignores the setpoints for that long after arming (px4-offboard-observed.md); waiting
+        here means the stack's take-off (and its mission clock) starts when PX4 flies them.
+        """
+        assert self._offboard is not None
+        idle = self._idle_attitude(0.0)
+        end = time.monotonic() + max(0.0, min(spoolup_s, MAX_SPOOLUP_WAIT_S))
+        while time.monotonic() < end:
+            s = link.state
+            if not (s.armed and s.mode is Px4Mode.OFFBOARD):
+                raise CommandRejected(
+                    "arm",
+                    "NOT_CONFIRMED",
+                    f"vehicle {s.mode_name}, {'armed' if s.armed else 'disarmed'} during spool-up",
+                )
+            await self._offboard.set_attitude(idle)
+            await asyncio.sleep(1.0 / PRESTREAM_RATE_HZ)
+
     async def _read_param(self, name: str) -> float:
         assert self._param is not None
         spec = PX4_PARAMS[name]
@@ -561,6 +596,8 @@ class Px4Backend:
         names: tuple[str, ...] = OFFBOARD_CHECK_PARAMS if self.check_params else ()
         if self._hover_prior is None:
             names = names + ("MPC_THR_HOVER",)
+        if self.wait_spoolup:
+            names = names + ("COM_SPOOLUP_TIME",)
         values = await self._read_params(names)
         if self._hover_prior is None:
             h = values.get("MPC_THR_HOVER")
@@ -568,7 +605,16 @@ class Px4Backend:
                 raise PreArmCheckFailed("px4_hover_thrust", f"MPC_THR_HOVER unreadable or implausible ({h})")
             self._hover_prior = h
             self.hover = HoverThrustEstimator(h)
+            self.hover_applied_norm = h
             self._event("px4_hover_thrust", f"prior {h:.3f} from MPC_THR_HOVER")
+        est = self.hover
+        if est is not None and not self.hover_thrust_online and est.samples >= MIN_HOVER_SAMPLES:
+            if self.hover_applied_norm is None or abs(est.value - self.hover_applied_norm) >= 1e-4:
+                self._event(
+                    "px4_hover_thrust",
+                    f"applying {est.value:.3f} learned in flight (was {self.hover_applied_norm})",
+                )
+            self.hover_applied_norm = est.value
         if self.check_params:
             self.param_findings = check_offboard_params(
                 values, position_source=self.position_source, strict=self.strict_params
@@ -609,11 +655,17 @@ class Px4Backend:
                     f"heartbeat shows {'armed' if s.armed else 'disarmed'} {s.mode_name} "
                     f"after {self.confirm_timeout_s:g} s",
                 )
+            if self.wait_spoolup:
+                await self._spool_up(
+                    link, values.get("COM_SPOOLUP_TIME", PX4_PARAMS["COM_SPOOLUP_TIME"].default)
+                )
         except BaseException:
             link.close_gate("arming failed")
             raise
         link.engage(time.monotonic())
-        self._event("px4_engaged", f"armed in OFFBOARD, flying our setpoints ({self.position_source} position source)")
+        self._event(
+            "px4_engaged", f"armed in OFFBOARD, flying our setpoints ({self.position_source} position source)"
+        )
 
     async def disarm(self) -> None:
         """Disarm (PX4 refuses in the air: CommandRejected with its TEMPORARILY_REJECTED)."""
@@ -665,8 +717,7 @@ class Px4Backend:
         ):
             self._n["setpoints_invalid"] += 1
             return
-        hover = self.hover.value if self.hover is not None else 0.5
-        norm = cmd.thrust_n * hover / (self.mass_kg * G_M_S2)
+        norm = cmd.thrust_n * self._hover_norm() / (self.mass_kg * G_M_S2)
         norm = 0.0 if norm < 0.0 else 1.0 if norm > 1.0 else norm
         now_mono = time.monotonic()
         link.feed(now_mono, now_mono - (self.clock() - cmd.timestamp_s))
@@ -686,6 +737,13 @@ class Px4Backend:
         self._n["setpoints_sent"] += 1
         self._last_norm = norm
         self._update_hover(norm)
+
+    def _hover_norm(self) -> float:
+        if self.hover_thrust_online and self.hover is not None:
+            return self.hover.value
+        if self.hover_applied_norm is not None:
+            return self.hover_applied_norm
+        return PX4_PARAMS["MPC_THR_HOVER"].default
 
     def _rate_setpoint(self, cmd: AttitudeThrustCommand, norm: float) -> AttitudeRate:
         imu = self.imu.get()
@@ -746,7 +804,7 @@ class Px4Backend:
             raise CommandRejected("resume_control", "NOT_ARMED", st.mode_name)
         if link.pilot_override:
             raise CommandRejected("resume_control", "PILOT_HAS_CONTROL", st.mode_name)
-        hover = self.hover.value if self.hover is not None else 0.5
+        hover = self._hover_norm()
         imu = self.imu.get()
         att = (
             Attitude(imu.roll_rad * RAD_TO_DEG, imu.pitch_rad * RAD_TO_DEG, imu.yaw_rad * RAD_TO_DEG, hover)
@@ -780,5 +838,6 @@ class Px4Backend:
             out["dropped_frames"] = out.get("sp_dropped", 0.0)
         out["hover_thrust_norm"] = self.hover.value if self.hover is not None else math.nan
         out["hover_thrust_prior_norm"] = self.hover.prior_norm if self.hover is not None else math.nan
+        out["hover_thrust_applied_norm"] = self._hover_norm()
         out["thrust_norm"] = self._last_norm
         return out

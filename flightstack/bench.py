@@ -326,11 +326,12 @@ def render_table(r: dict[str, Any]) -> str:
         out.append(f"{a:<{w}}  {b:>12}  {c:>9}  {s}")
     rt = d.get("realtime") or {}
     for name in ("attitude", "position", "bare_500hz", "bare_100hz"):
-        s = rt.get(name)
-        if s:
+        st = rt.get(name)
+        if st:
             out.append(
-                f"RT {name:<10} rate {s['rate_hz']:.1f} Hz  p50 {s['period_err_p50_ms']:.3f} ms  "
-                f"p99 {s['period_err_p99_ms']:.3f} ms  max {s['period_err_max_ms']:.2f} ms  missed {s['missed_pct']:.2f} %"
+                f"RT {name:<10} rate {st['rate_hz']:.1f} Hz  p50 {st['period_err_p50_ms']:.3f} ms  "
+                f"p99 {st['period_err_p99_ms']:.3f} ms  max {st['period_err_max_ms']:.2f} ms  "
+                f"missed {st['missed_pct']:.2f} %"
             )
     if d.get("px4"):
         out.append("PX4 sim vehicle: " + ", ".join(f"{k} {_fmt(v)}" for k, v in d["px4"].items()))

@@ -235,8 +235,7 @@ class SimBackend:
         batch = self.sim.take_samples()
         off = self._t_start_s
         if batch.imu:
-            s = batch.imu[-1]
-            self.imu.publish(_shift_imu(s, off))
+            self.imu.publish(_shift_imu(batch.imu[-1], off))
             self._counts["imu"] += len(batch.imu)
         if batch.flow:
             for f in batch.flow:

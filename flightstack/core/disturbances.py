@@ -58,7 +58,9 @@ class Disturbance:
             return 0.0
         if self.kind == "step":
             return self.magnitude
-        return self.amplitude * math.sin(2.0 * math.pi * self.frequency_hz * (t_s - self.start_s) + self.phase_rad)
+        return self.amplitude * math.sin(
+            2.0 * math.pi * self.frequency_hz * (t_s - self.start_s) + self.phase_rad
+        )
 
 
 class DisturbanceSet:

@@ -33,8 +33,8 @@ from flightstack.core.backend import VehicleBackend
 from flightstack.core.disturbances import DisturbanceSet
 from flightstack.core.errors import (
     BackendError,
-    ControlInputError,
     CommandRejected,
+    ControlInputError,
     LinkLost,
     PreArmCheckFailed,
 )
@@ -58,8 +58,8 @@ G_M_S2 = 9.80665
 ATTITUDE_RATE_HZ = 500.0
 POSITION_RATE_HZ = 100.0
 WATCHDOG_RATE_HZ = 50.0
-PREARM_WAIT_S = 3.0
-ARM_CONFIRM_TIMEOUT_S = 3.0  # the vehicle must report armed within this  # how long we wait for fresh sensors before refusing to arm
+PREARM_WAIT_S = 3.0  # how long we wait for fresh sensors before refusing to arm
+ARM_CONFIRM_TIMEOUT_S = 3.0  # the vehicle must report armed within this
 SAFE_STOP_TIMEOUT_S = 2.0  # bound on the safe path's backend calls
 MAX_FLIGHT_MARGIN_S = 120.0  # a mission that overruns its nominal duration by this is aborted
 STATUS_PERIOD_S = 0.5
@@ -138,7 +138,10 @@ class Flight:
         self._has_truth = backend.truth() is not None
         self._log_truth = "x_true_m" in log_writer.columns
         expected = len(REQUIRED_COLUMNS) + (len(TRUTH_COLUMNS) if self._log_truth else 0) + len(EXTRA_COLUMNS)
-        if tuple(log_writer.columns[: len(REQUIRED_COLUMNS)]) != REQUIRED_COLUMNS or len(log_writer.columns) != expected:
+        if (
+            tuple(log_writer.columns[: len(REQUIRED_COLUMNS)]) != REQUIRED_COLUMNS
+            or len(log_writer.columns) != expected
+        ):
             raise RuntimeError("flight log columns do not match the runtime's row layout")
         self._att_used = backend.command_level is CommandLevel.MOTOR
         # lockstep + motor level: once the 500 Hz attitude task runs, it feeds the estimator and
@@ -166,7 +169,7 @@ class Flight:
     # ------------------------------------------------------------------ main
     async def run(self) -> FlightOutcome:
         loop = asyncio.get_running_loop()
-        installed: list[int] = []
+        installed: list[signal.Signals] = []
         for sig in (signal.SIGINT, signal.SIGTERM):
             with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
                 loop.add_signal_handler(sig, self._on_signal)
@@ -180,8 +183,8 @@ class Flight:
                 tg.create_task(self._director(tg))
         except* StopFlight:
             pass
-        except* (LinkLost, BackendError) as eg:
-            exc = eg.exceptions[0]
+        except* (BackendError, PreArmCheckFailed) as beg:
+            exc = beg.exceptions[0]
             self.outcome.error = exc
             if isinstance(exc, LinkLost):
                 self.outcome.link_lost = True
@@ -189,11 +192,11 @@ class Flight:
                 self.outcome.refused = str(exc)
             self.event(self._t_rel(), "error", f"{type(exc).__name__}: {exc}")
             await self._safe_path()
-        except* Exception as eg:  # a task crashed: the safe path, then report it
-            exc = eg.exceptions[0]
-            self.outcome.error = exc
-            self.outcome.aborted = f"task crashed: {type(exc).__name__}: {exc}"
-            self.event(self._t_rel(), "error", f"task crash: {type(exc).__name__}: {exc}")
+        except* Exception as ceg:  # a task crashed: the safe path, then report it
+            crash = ceg.exceptions[0]
+            self.outcome.error = crash
+            self.outcome.aborted = f"task crashed: {type(crash).__name__}: {crash}"
+            self.event(self._t_rel(), "error", f"task crash: {type(crash).__name__}: {crash}")
             await self._safe_path()
         finally:
             if self._att_thread is not None:
@@ -327,7 +330,9 @@ class Flight:
         c.estimator.reset_xy(now)
         c.estimator.set_on_ground(now, False)
         self._apply_decision(0.0, c.supervisor_handle(0.0, "ARM"))
-        self._apply_decision(0.0, c.supervisor_update(self._supervisor_inputs(now, c.estimator.estimate(now))))
+        self._apply_decision(
+            0.0, c.supervisor_update(self._supervisor_inputs(now, c.estimator.estimate(now)))
+        )
         self._apply_decision(0.0, c.supervisor_handle(0.0, "TAKEOFF_START"))
         self._dist_state = {d.name: False for d in self.dist.items}
         self._engage(c.estimator.estimate(now))
@@ -657,10 +662,9 @@ class Flight:
         Commands and UDE estimates the stack did not produce this tick (not autonomous, or an
         attitude-level backend without our attitude loop) are empty cells, not NaN."""
         motor = autonomous and self._att_used
-        tau = self._last_tau if motor else _NONE3
-        aude = self._last_att_ude if motor else _NONE3
-        if not autonomous:
-            ude = _NONE3
+        tau: tuple[float | None, ...] = self._last_tau if motor else _NONE3
+        aude: tuple[float | None, ...] = self._last_att_ude if motor else _NONE3
+        ude_out: tuple[float | None, ...] = ude if autonomous else _NONE3
         rr = roll_ref if autonomous else None
         pr = pitch_ref if autonomous else None
         d = self.dist
@@ -670,7 +674,7 @@ class Flight:
             est.x_m, est.y_m, est.z_m, est.vx_m_s, est.vy_m_s, est.vz_m_s,
             est.roll_rad, est.pitch_rad, est.yaw_rad, rr, pr,
             self._thrust_n if autonomous else None, tau[0], tau[1], tau[2],
-            ude[0], ude[1], ude[2], aude[0], aude[1], aude[2],
+            ude_out[0], ude_out[1], ude_out[2], aude[0], aude[1], aude[2],
             est.flow_quality, est.range_m if est.range_m == est.range_m else None,
         ]  # fmt: skip
         if self._log_truth:

@@ -27,7 +27,9 @@ def nominal_vehicle(spec: Any) -> Any:
     from sim_backend.config import VEHICLE_PROFILES
 
     if spec.vehicle not in VEHICLE_PROFILES:
-        raise ConfigError(f"unknown vehicle {spec.vehicle!r}; one of {', '.join(VEHICLE_PROFILES)}", "vehicle")
+        raise ConfigError(
+            f"unknown vehicle {spec.vehicle!r}; one of {', '.join(VEHICLE_PROFILES)}", "vehicle"
+        )
     v = VEHICLE_PROFILES[spec.vehicle]
     return NominalVehicle(
         mass_kg=v.mass_kg,
@@ -54,7 +56,9 @@ def sim_config(spec: Any) -> Any:
         kw["mismatch"] = dataclasses.replace(
             m,
             mass_scale=1.0 + s.mismatch.mass_frac if s.mismatch.mass_frac is not None else m.mass_scale,
-            inertia_scale=1.0 + s.mismatch.inertia_frac if s.mismatch.inertia_frac is not None else m.inertia_scale,
+            inertia_scale=1.0 + s.mismatch.inertia_frac
+            if s.mismatch.inertia_frac is not None
+            else m.inertia_scale,
             thrust_coeff_scale=1.0 + s.mismatch.thrust_constant_frac
             if s.mismatch.thrust_constant_frac is not None
             else m.thrust_coeff_scale,
@@ -91,9 +95,8 @@ class Components:
         from flightstack.control.position import PositionController
         from flightstack.estimation.estimator import make_estimator
         from flightstack.mission.runner import MissionRunner
-        from flightstack.safety.supervisor import Supervisor, SupervisorParams
-
         from flightstack.runtime.app import ATTITUDE_RATE_HZ, POSITION_RATE_HZ
+        from flightstack.safety.supervisor import Supervisor, SupervisorParams
 
         self.spec = spec
         c = spec.controller
@@ -103,7 +106,11 @@ class Components:
             params,
             **{
                 k: v
-                for k, v in (("position_law", c.position), ("attitude_law", c.attitude), ("feedforward", c.feedforward))
+                for k, v in (
+                    ("position_law", c.position),
+                    ("attitude_law", c.attitude),
+                    ("feedforward", c.feedforward),
+                )
                 if hasattr(params, k)
             },
         )
@@ -119,7 +126,9 @@ class Components:
         self.runner_holding = False
         self.runner_landing = False
         self.disturbances = DisturbanceSet(tuple(d for d in spec.disturbances if d.point not in FORCE_POINTS))
-        self.force_disturbances = DisturbanceSet(tuple(d for d in spec.disturbances if d.point in FORCE_POINTS))
+        self.force_disturbances = DisturbanceSet(
+            tuple(d for d in spec.disturbances if d.point in FORCE_POINTS)
+        )
         self.freeze_windows = tuple((f.start_s, f.end_s) for f in spec.faults if f.name == "loop_freeze")
         g = spec.geofence
         kind = BACKEND_KIND[uri.kind]
@@ -143,7 +152,9 @@ class Components:
 
     def prearm(self, inputs: Any) -> list[str]:
         return list(
-            self.supervisor.prearm_check(inputs, mission_ok=True, mission_inside_fence=True, backend_has_rc=self.backend_has_rc)
+            self.supervisor.prearm_check(
+                inputs, mission_ok=True, mission_inside_fence=True, backend_has_rc=self.backend_has_rc
+            )
         )
 
     def supervisor_handle(self, mt: float, name: str, detail: str = "") -> Any:
@@ -180,17 +191,26 @@ def open_backend(spec: Any, uri: BackendUri, *, seed: int, realtime: bool) -> An
             tuple(FaultWindow(f.name, f.start_s, f.end_s) for f in spec.faults if f.name != "loop_freeze"),
         )
         return b
+    return open_hardware_backend(uri, nominal_vehicle(spec).mass_kg)
+
+
+def open_hardware_backend(uri: BackendUri, mass_kg: float) -> Any:
+    """PX4 or AscTec backend for ``uri``; ``mass_kg`` is the nominal mass (thrust scaling)."""
     if uri.kind == "px4":
         from drivers.px4_backend import Px4Backend
 
         position_source = uri.options.get("position", "companion")
-        return Px4Backend(uri.target, position_source=position_source, mass_kg=nominal_vehicle(spec).mass_kg)
+        if position_source not in ("companion", "vehicle"):
+            raise ConfigError(
+                f"px4 position source must be companion or vehicle, not {position_source!r}", "--backend"
+            )
+        return Px4Backend(uri.target, position_source=position_source, mass_kg=mass_kg)
     if uri.kind == "asctec":
         from drivers.asctec_backend import AsctecBackend
 
         mode = uri.options.get("mode", "ll")
         baud = int(uri.options.get("baud", "57600" if mode == "ll" else "921600"))
-        return AsctecBackend(uri.target, mode=mode, baud=baud, mass_kg=nominal_vehicle(spec).mass_kg)
+        return AsctecBackend(uri.target, mode=mode, baud=baud, mass_kg=mass_kg)
     raise ConfigError(f"unknown backend {uri.kind!r}", "--backend")
 
 
@@ -201,9 +221,9 @@ def open_backend_for_probe(uri: BackendUri) -> Any:
 
         level = CommandLevel.ATTITUDE if uri.target == "attitude" else CommandLevel.MOTOR
         return SimBackend(default_sim_config(), seed=0, command_level=level)
-    from flightstack.mission.spec import MissionSpec
+    from flightstack.control.params import NOMINAL_HUMMINGBIRD
 
-    return open_backend(MissionSpec(name="probe"), uri, seed=0, realtime=True)
+    return open_hardware_backend(uri, NOMINAL_HUMMINGBIRD.mass_kg)
 
 
 def open_flow_source(url: str) -> Any:

@@ -145,7 +145,8 @@ def _print_table(out: dict[str, Any]) -> None:
 
     print(f"backend   {out['backend']}  ({out['seconds']:.1f} s)")
     print(
-        f"attitude  roll {f(out['roll_deg'])} deg  pitch {f(out['pitch_deg'])} deg  yaw {f(out['yaw_deg'])} deg"
+        f"attitude  roll {f(out['roll_deg'])} deg  pitch {f(out['pitch_deg'])} deg  "
+        f"yaw {f(out['yaw_deg'])} deg"
     )
     if out["rates_deg_s"]:
         print("rates     " + "  ".join(f(v) for v in out["rates_deg_s"]) + " deg/s")

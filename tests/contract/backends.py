@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
-import asyncio
 
 from flightstack.core.types import CommandLevel
 from flightstack.runtime.clock import LockstepEventLoop
@@ -31,7 +31,9 @@ def sim_attitude() -> Iterator[Case]:
     from sim_backend.backend import SimBackend
     from sim_backend.config import default_sim_config
 
-    yield Case(SimBackend(default_sim_config(), seed=3, command_level=CommandLevel.ATTITUDE), LockstepEventLoop)
+    yield Case(
+        SimBackend(default_sim_config(), seed=3, command_level=CommandLevel.ATTITUDE), LockstepEventLoop
+    )
 
 
 @contextlib.contextmanager

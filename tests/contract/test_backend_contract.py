@@ -17,7 +17,6 @@ import pytest
 from flightstack.core.backend import VehicleBackend
 from flightstack.core.types import AttitudeThrustCommand, CommandLevel, MotorCommand
 from flightstack.runtime.clock import LockstepEventLoop
-
 from tests.contract.backends import BACKEND_FACTORIES
 
 

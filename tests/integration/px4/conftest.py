@@ -39,6 +39,9 @@ async def backends() -> AsyncIterator[Callable[..., Px4Backend]]:
     def make(vehicle: VehicleProc, **kw: Any) -> Px4Backend:
         kw.setdefault("mass_kg", MASS_KG)
         kw.setdefault("connect_timeout_s", 10.0)
+        # the harness's controller has almost no integral action: let the thrust map follow the
+        # online hover estimate in flight (the default, apply-at-next-arm, is tested on its own)
+        kw.setdefault("hover_thrust_online", True)
         b = Px4Backend(vehicle.url, **kw)
         made.append(b)
         return b

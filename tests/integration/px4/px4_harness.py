@@ -183,7 +183,9 @@ class HoverController:
     mass_kg: float = MASS_KG
     kz: float = 6.0
     kvz: float = 4.0
-    kiz: float = 0.5  # small: the backend's hover-thrust estimate removes most of the steady error
+    # small: the backends here map thrust with the online hover estimate (conftest), which removes
+    # most of the steady error by itself
+    kiz: float = 0.5
     kxy: float = 1.2
     kvxy: float = 1.8
     iz: float = 0.0
@@ -225,11 +227,9 @@ async def fly(backend: Px4Backend, ctrl: HoverController, seconds: float,
         await asyncio.sleep(max(0.0, delay))
 
 
-SPOOLUP_S = 1.0  # PX4's COM_SPOOLUP_TIME: nothing flies for this long after arming
-
-
 def takeoff_profile(z_final: float, ramp_s: float = 2.0) -> Callable[[float], float]:
-    return lambda t: z_final * min(1.0, max(0.0, t - SPOOLUP_S) / ramp_s)
+    """A height ramp; the backend's ``arm()`` has already waited out PX4's spool-up."""
+    return lambda t: z_final * min(1.0, t / ramp_s)
 
 
 async def land_and_disarm(backend: Px4Backend, ctrl: HoverController, *, timeout_s: float = 12.0) -> None:

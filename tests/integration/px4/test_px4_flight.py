@@ -80,6 +80,29 @@ async def test_connect_arm_hover_land_disarm_on_the_vehicles_position(
     assert not [e for e in v.events("truth") if e["on_ground"] is False and e["pos"][2] > 0.01]
 
 
+async def test_hover_thrust_learned_in_flight_is_applied_at_the_next_arming(
+    vehicles: Callable[..., VehicleProc], backends: Callable[..., Px4Backend]
+) -> None:
+    # given the default map: fixed during a flight, refined between flights
+    v = vehicles(position_estimate=True, params={"COM_OBL_RC_ACT": 5})
+    b = backends(v, position_source="vehicle", hover_thrust_online=False)
+    await b.connect()
+    await b.arm()
+    prior = b.link_stats()["hover_thrust_prior_norm"]
+    ctrl = HoverController(vehicle_position(b), kiz=2.0)
+    await fly(b, ctrl, 7.0, takeoff_profile(-0.8))
+    stats = b.link_stats()
+    # in flight the estimate learns (the plant needs ~0.337) while the map keeps the prior
+    assert stats["hover_thrust_applied_norm"] == prior
+    assert stats["hover_thrust_norm"] > prior + 0.02
+    learned = stats["hover_thrust_norm"]
+    await land_and_disarm(b, ctrl)
+    # when it arms again, the learned value maps the thrust
+    await b.arm()
+    assert b.link_stats()["hover_thrust_applied_norm"] == pytest.approx(learned, abs=0.01)
+    assert any("applying" in d for _, k, d in b.events if k == "px4_hover_thrust")
+
+
 async def test_companion_setup_hovers_on_the_px4flow_sonar(
     vehicles: Callable[..., VehicleProc], backends: Callable[..., Px4Backend]
 ) -> None:

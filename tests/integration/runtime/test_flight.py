@@ -22,7 +22,11 @@ MISSIONS = ROOT / "missions"
 
 def _cli(*args: str, timeout: float = 240.0) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "flightstack.cli", *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT
+        [sys.executable, "-m", "flightstack.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=ROOT,
     )
 
 
@@ -133,7 +137,11 @@ def test_realtime_mode_runs_paced(tmp_path: Path) -> None:
         (["run", "missions/default.yaml", "--seed", "-3"], 2, "seed"),
         (["run", "missions/default.yaml", "--backend", "warp:9"], 2, "unknown backend"),
         (["run", "missions/nope.yaml"], 2, "nope.yaml"),
-        (["run", "missions/default.yaml", "--backend", "px4:udpin://127.0.0.1:1", "--max-duration", "x"], 2, "positive"),
+        (
+            ["run", "missions/default.yaml", "--backend", "px4:udpin://127.0.0.1:1", "--max-duration", "x"],
+            2,
+            "positive",
+        ),
         (["check", "missions/default.yaml"], 0, ""),
         (["report", "does/not/exist.csv"], 2, "exist"),
     ],

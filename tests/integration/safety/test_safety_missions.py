@@ -90,7 +90,9 @@ def test_frozen_loop_drops_autonomy_within_deadline(tmp_path: Path) -> None:
 
 
 def test_unexpected_failsafe_exits_1(tmp_path: Path) -> None:
-    text = (SAFETY / "flow_loss.yaml").read_text().replace("failsafe: estimator_unhealthy", "no_failsafe: true")
+    text = (
+        (SAFETY / "flow_loss.yaml").read_text().replace("failsafe: estimator_unhealthy", "no_failsafe: true")
+    )
     m = tmp_path / "flow_loss_unexpected.yaml"
     m.write_text(text)
     log = tmp_path / "u.csv"
