@@ -91,6 +91,7 @@ class SimBackend:
         self.command_level = command_level
         self.realtime = realtime
         self.lockstep_pacing = True
+        self._script_changed = False
         self.sim = Simulation(config, np.random.default_rng(seed))
         self.imu: Latest[ImuSample] = Latest()
         self.flow: Latest[FlowSample] = Latest()
@@ -193,6 +194,7 @@ class SimBackend:
         while self._pilot_idx < len(self._pilot) and self._pilot[self._pilot_idx].t_s <= mt:
             act = self._pilot[self._pilot_idx]
             self._pilot_idx += 1
+            self._script_changed = True
             if act.action == "take_over":
                 self._override = True
             elif act.action == "release":
@@ -202,6 +204,7 @@ class SimBackend:
                 self._stick = act
         active = {f.name for f in self._faults if f.start_s <= mt < f.end_s}
         if active != self._active_faults:
+            self._script_changed = True
             for name in ("flow_loss", "sonar_loss", "imu_loss"):
                 if (name in active) != (name in self._active_faults):
                     self.sim.set_fault(name, name in active)
@@ -263,7 +266,8 @@ class SimBackend:
                 )
             )
             self._counts["rc"] += 1
-        if flight_t_s >= self._next_link_s or self._link_changed():
+        if flight_t_s >= self._next_link_s or (self._script_changed and self._link_changed()):
+            self._script_changed = False
             self._next_link_s = flight_t_s + 1.0 / LINK_RATE_HZ
             connected = "link_loss" not in self._active_faults
             self.link.publish(

@@ -47,6 +47,7 @@ from flightstack.core.types import (
 )
 from flightstack.log.columns import EXTRA_COLUMNS, REQUIRED_COLUMNS, TRUTH_COLUMNS
 from flightstack.runtime.attitude_thread import RealtimeLoopThread
+from flightstack.runtime.operator import key_reader
 from flightstack.runtime.stats import LoopStats
 
 log = logging.getLogger(__name__)
@@ -126,6 +127,8 @@ class Flight:
         self._stop_requests = 0
         self._land_requested = False
         self._control_rejects = 0
+        self._operator_cmds: list[str] = []
+        self._kill_signals = 0
         self._was_autonomous = False
         self._done = False
         self._last_tau = (math.nan, math.nan, math.nan)
@@ -170,10 +173,18 @@ class Flight:
     async def run(self) -> FlightOutcome:
         loop = asyncio.get_running_loop()
         installed: list[signal.Signals] = []
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        handlers: list[tuple[signal.Signals, Callable[[], None]]] = [
+            (signal.SIGINT, self._on_signal),
+            (signal.SIGTERM, self._on_stop_signal),
+            (signal.SIGUSR1, lambda: self.operator("OPERATOR_HAND_OVER")),
+            (signal.SIGUSR2, self._on_kill_signal),
+        ]
+        for sig, handler in handlers:
             with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
-                loop.add_signal_handler(sig, self._on_signal)
+                loop.add_signal_handler(sig, handler)
                 installed.append(sig)
+        keys = key_reader(loop, self.operator) if self.status else contextlib.nullcontext(False)
+        keys.__enter__()
         try:
             async with asyncio.TaskGroup() as tg:
                 tg.create_task(self._guard(self.backend.run(), "backend"))
@@ -199,6 +210,7 @@ class Flight:
             self.event(self._t_rel(), "error", f"task crash: {type(crash).__name__}: {crash}")
             await self._safe_path()
         finally:
+            keys.__exit__(None, None, None)
             if self._att_thread is not None:
                 self._att_thread.stop()
             for sig in installed:
@@ -220,11 +232,24 @@ class Flight:
     async def _guard(self, coro: Any, name: str) -> None:
         await coro
 
+    def operator(self, command: str) -> None:
+        """Queue an operator command (key or signal) for the next position-loop tick."""
+        self._operator_cmds.append(command)
+
+    def _on_kill_signal(self) -> None:
+        # SIGUSR2 once asks to kill, a second time (within the supervisor's window) confirms
+        self._kill_signals += 1
+        self.operator("OPERATOR_KILL" if self._kill_signals % 2 == 1 else "OPERATOR_KILL_CONFIRM")
+
+    def _on_stop_signal(self) -> None:
+        self.outcome.aborted = "stopped by signal"
+        self._done = True
+
     def _on_signal(self) -> None:
         self._stop_requests += 1
         if self._stop_requests == 1 and self._autonomous and not self._done:
             self._land_requested = True
-            self.event(self._t_rel(), "operator", "signal: land now (signal again to stop at once)")
+            log.warning("SIGINT: landing now (send it again to stop at once through the safe path)")
         else:
             self.outcome.aborted = "stopped by signal"
             self._done = True
@@ -476,14 +501,15 @@ class Flight:
             c.runner_holding = False
 
     # ------------------------------------------------------------------ position loop
-    def _supervisor_inputs(self, now_s: float, est: StateEstimate) -> Any:
+    def _supervisor_inputs(self, now_s: float, est: StateEstimate, truth: Any = None) -> Any:
         b = self.backend
         fs = self.flow_source if self.flow_source is not None else b
         flow = fs.flow.get()
         rng = fs.range.get()
         imu = b.imu.get()
         bat = b.battery.get()
-        truth = b.truth()
+        if truth is None:
+            truth = b.truth()
         return self.c.make_inputs(
             now_s=self.mission_time(now_s) if not math.isnan(self._t0_s) else 0.0,
             estimate=est,
@@ -551,8 +577,11 @@ class Flight:
             # ---- safety
             if self._land_requested:
                 self._land_requested = False
-                self._apply_decision(mt, c.supervisor_handle(mt, "OPERATOR_LAND"))
-            decision = c.supervisor_update(self._supervisor_inputs(now, est))
+                self._operator_cmds.append("OPERATOR_LAND")
+            while self._operator_cmds:
+                cmd = self._operator_cmds.pop(0)
+                self._apply_decision(mt, c.supervisor_handle(mt, cmd))
+            decision = c.supervisor_update(self._supervisor_inputs(now, est, truth))
             self._apply_decision(mt, decision)
             autonomous = bool(decision.autonomous) and self._autonomous_allowed()
             await self._set_autonomy(autonomous, mt, est)
