@@ -334,6 +334,7 @@ class AsctecBackend:
             command_hz=self.p.hl_command_hz,
         )
         self._byte_time_s = 10.0 / baud
+        self._ll_imu_reply_b = ll.ACK_LEN_B + ll.frame_len(ll.PD_LLSTATUS) + ll.frame_len(ll.PD_IMUCALCDATA)
 
         self.imu: Latest[ImuSample] = Latest()
         self.flow: Latest[FlowSample] = Latest()
@@ -912,7 +913,9 @@ class AsctecBackend:
 
     def _on_ll(self, m: ll.LlMessage, t_rx: float) -> None:
         if isinstance(m, ll.ImuCalcData):
-            self._publish_imu(m, t_rx - ll.frame_len(ll.PD_IMUCALCDATA) * self._byte_time_s)
+            # the LL fills the struct when the poll arrives and answers in bit order: the di ack,
+            # LL_STATUS, then IMU_CALCDATA, so the sample is that many bytes older than its last byte
+            self._publish_imu(m, t_rx - self._ll_imu_reply_b * self._byte_time_s)
         elif isinstance(m, ll.LlStatus):
             self._m["status"].tick(t_rx)
             self._have_status = True

@@ -100,6 +100,9 @@ STATE_POLL_S = 0.005  # heartbeat-confirmation polling
 MAV_LANDED_STATE_IN_AIR = 2
 HOVER_LOG_STEP_NORM = 0.01  # log the hover-thrust estimate when it moves by this much
 MAX_SPOOLUP_WAIT_S = 5.0  # COM_SPOOLUP_TIME's own maximum
+RATE_WINDOW_S = 1.0  # setpoint rate: sends in the last second
+SILENT_LINK_S = 0.2  # a vehicle streaming 250 Hz telemetry that says nothing this long is gone
+STATUSTEXT_WAIT_S = 0.05  # how long a refusal waits for the vehicle's reason text
 MIN_HOVER_SAMPLES = 300  # ~3 s of flight at the position loop's 100 Hz before a learned value is used
 FALLBACK_CHAINS: dict[str, tuple[Px4Mode, ...]] = {
     # PX4 has no position estimate: Altitude mode flies on baro with the pilot's sticks; where
@@ -251,7 +254,7 @@ class Px4Backend:
         hover_thrust_norm: float | None = None,
         mass_kg: float,
         watchdog_timeout_s: float = 0.3,
-        link_timeout_s: float = 1.0,
+        link_timeout_s: float = 0.5,
         connect_timeout_s: float = 10.0,
         command_timeout_s: float = 3.0,
         confirm_timeout_s: float = 1.5,
@@ -339,8 +342,7 @@ class Px4Backend:
         self._closed = False
         self._last_norm = 0.0
         self._n = {"setpoints_sent": 0, "setpoints_gated": 0, "setpoints_invalid": 0, "setpoint_errors": 0}
-        self._sp_window: tuple[float, int] = (time.monotonic(), 0)
-        self._sp_rate_hz = 0.0
+        self._sp_times: collections.deque[float] = collections.deque(maxlen=2000)  # last sends, for the rate
 
     # ------------------------------------------------------------------ events
     def _on_link_event(self, kind: str, detail: str) -> None:
@@ -494,13 +496,18 @@ class Px4Backend:
                 return False
             await asyncio.sleep(STATE_POLL_S)
 
-    def _rejected(
+    async def _rejected(
         self, command: str, mav_cmd: int, since_s: float, mavsdk_result: str, extra: str = ""
     ) -> CommandRejected:
+        """The error for a refused command: the vehicle's own MAV_RESULT and STATUSTEXT."""
         link = self._link
         raw = link.ack_since(mav_cmd, since_s) if link is not None else None
         result = _result_name(raw) if raw is not None else mavsdk_result
         texts = link.statustexts_since(since_s) if link is not None else []
+        deadline = time.monotonic() + STATUSTEXT_WAIT_S
+        while link is not None and raw is not None and not texts and time.monotonic() < deadline:
+            await asyncio.sleep(STATE_POLL_S)  # PX4 may send its reason just after the ACK
+            texts = link.statustexts_since(since_s)
         parts = [f"mavsdk {mavsdk_result}"] + ([extra] if extra else []) + texts
         return CommandRejected(command, result, "; ".join(parts))
 
@@ -524,11 +531,13 @@ class Px4Backend:
             async with asyncio.timeout(self.command_timeout_s):
                 await self._offboard.start()
         except OffboardError as exc:
-            raise self._rejected("offboard", mavlink2.MAV_CMD_DO_SET_MODE, since, exc.result.name) from exc
+            raise await self._rejected(
+                "offboard", mavlink2.MAV_CMD_DO_SET_MODE, since, exc.result.name
+            ) from exc
         except TimeoutError as exc:
-            raise self._rejected("offboard", mavlink2.MAV_CMD_DO_SET_MODE, since, "TIMEOUT") from exc
+            raise await self._rejected("offboard", mavlink2.MAV_CMD_DO_SET_MODE, since, "TIMEOUT") from exc
         if not await self._wait_state(link, lambda s: s.mode is Px4Mode.OFFBOARD, self.confirm_timeout_s):
-            raise self._rejected(
+            raise await self._rejected(
                 "offboard",
                 mavlink2.MAV_CMD_DO_SET_MODE,
                 since,
@@ -637,17 +646,19 @@ class Px4Backend:
                 async with asyncio.timeout(self.command_timeout_s):
                     await self._action.arm()
             except ActionError as exc:
-                raise self._rejected(
+                raise await self._rejected(
                     "arm", mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, since, exc.result.name
                 ) from exc
             except TimeoutError as exc:
-                raise self._rejected("arm", mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, since, "TIMEOUT") from exc
+                raise await self._rejected(
+                    "arm", mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, since, "TIMEOUT"
+                ) from exc
             ok = await self._wait_state(
                 link, lambda s: s.armed and s.mode is Px4Mode.OFFBOARD, self.confirm_timeout_s
             )
             if not ok:
                 s = link.state
-                raise self._rejected(
+                raise await self._rejected(
                     "arm",
                     mavlink2.MAV_CMD_COMPONENT_ARM_DISARM,
                     since,
@@ -683,13 +694,15 @@ class Px4Backend:
             async with asyncio.timeout(self.command_timeout_s):
                 await self._action.disarm()
         except ActionError as exc:
-            raise self._rejected(
+            raise await self._rejected(
                 "disarm", mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, since, exc.result.name
             ) from exc
         except TimeoutError as exc:
-            raise self._rejected("disarm", mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, since, "TIMEOUT") from exc
+            raise await self._rejected(
+                "disarm", mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, since, "TIMEOUT"
+            ) from exc
         if not await self._wait_state(link, lambda s: not s.armed, self.confirm_timeout_s):
-            raise self._rejected(
+            raise await self._rejected(
                 "disarm", mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, since, "ACCEPTED", "heartbeat still armed"
             )
         link.close_gate("disarmed")
@@ -735,6 +748,7 @@ class Px4Backend:
             log.debug("set_attitude failed: %s", exc)
             return
         self._n["setpoints_sent"] += 1
+        self._sp_times.append(now_mono)
         self._last_norm = norm
         self._update_hover(norm)
 
@@ -773,7 +787,8 @@ class Px4Backend:
     async def release_control(self) -> None:
         """Stop commanding at once and take the vehicle out of OFFBOARD down the fallback chain.
 
-        Bounded by ``confirm_timeout_s``; CommandRejected when no fallback mode was accepted.
+        Bounded by ``confirm_timeout_s``. Raises CommandRejected when the vehicle answers but no
+        fallback mode was accepted, LinkLost when it does not answer because it went silent.
         """
         link = self._link
         if link is None:
@@ -786,11 +801,14 @@ class Px4Backend:
         try:
             async with asyncio.timeout(self.confirm_timeout_s):
                 mode = await asyncio.wrap_future(fut)
-        except TimeoutError as exc:
-            raise CommandRejected(
-                "release_control", "TIMEOUT", f"vehicle still {link.state.mode_name}"
-            ) from exc
-        except RuntimeError as exc:
+        except (TimeoutError, RuntimeError) as exc:
+            silent_s = time.monotonic() - link.state.rx_s
+            if silent_s > SILENT_LINK_S:
+                raise LinkLost(f"PX4 link lost ({self.url}): no frame for {silent_s * 1e3:.0f} ms") from exc
+            if isinstance(exc, TimeoutError):
+                raise CommandRejected(
+                    "release_control", "TIMEOUT", f"vehicle still {link.state.mode_name}"
+                ) from exc
             raise CommandRejected("release_control", "REFUSED", str(exc)) from exc
         self._event("px4_released", f"vehicle now {mode}")
 
@@ -827,12 +845,9 @@ class Px4Backend:
     def link_stats(self) -> dict[str, float]:
         """Vehicle message rates (``rx_<MSG>_hz``), setpoint rate, errors, drops, hover thrust."""
         now = time.monotonic()
-        t0, n0 = self._sp_window
-        if now - t0 >= 1.0:
-            self._sp_rate_hz = (self._n["setpoints_sent"] - n0) / (now - t0)
-            self._sp_window = (now, self._n["setpoints_sent"])
+        recent = sum(1 for t in self._sp_times if now - t <= RATE_WINDOW_S)
         out: dict[str, float] = {k: float(v) for k, v in self._n.items()}
-        out["setpoint_hz"] = self._sp_rate_hz
+        out["setpoint_hz"] = recent / RATE_WINDOW_S
         if self._link is not None:
             out.update(self._link.stats())
             out["dropped_frames"] = out.get("sp_dropped", 0.0)

@@ -1072,6 +1072,8 @@ class MavlinkVehicle:
                 out = Outcome(MAV_RESULT_ACCEPTED)
         else:
             out = Outcome(MAV_RESULT_UNSUPPORTED)
+        if out.text:
+            self._statustext(out.text)  # PX4 prints the reason as it refuses; it goes out before the ACK
         self._ack(msg, out.result)
         self._event(
             "command",
@@ -1082,8 +1084,6 @@ class MavlinkVehicle:
             p2=float(msg.param2),
             p3=float(msg.param3),
         )
-        if out.text:
-            self._statustext(out.text)
         self._drain_events(t)
 
     def _on_param_read(self, msg: Any) -> None:

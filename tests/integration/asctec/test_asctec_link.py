@@ -159,7 +159,8 @@ async def scenario(emulator, mode: str, baud: int) -> None:
         emu.unplug()
         with pytest.raises(LinkLost):
             await asyncio.wait_for(run, 3.0)
-        assert time.monotonic() - t_unplug < 1.5
+        t_lost = time.monotonic() - t_unplug
+        assert t_lost < 1.5
         assert not b.link.get().connected
 
         # ---- what the vehicle saw
@@ -168,10 +169,10 @@ async def scenario(emulator, mode: str, baud: int) -> None:
         # the mid-flight switch-off (the first one was the SIGUSR1 probe before arming)
         (off_mono, last_cmd), *_ = [e for e in rep["command_times_after_off"] if e[0] > t_armed]
         cycle_s = 1.0 / b.ll_schedule.cycle_hz if mode == "ll" else 1.0 / b.hl_schedule.rc_hz
-        lag = 0.0 if last_cmd is None else last_cmd - off_mono
+        lag = 0.0 if last_cmd is None else last_cmd - off_mono  # None: no command after the switch
         print(
             f"\n{mode} {baud}: last command {lag * 1e3:.1f} ms after serial-enable off (cycle "
-            f"{cycle_s * 1e3:.1f} ms); commands {rep['commands']}"
+            f"{cycle_s * 1e3:.1f} ms); commands {rep['commands']}; LinkLost {t_lost * 1e3:.0f} ms after the pty closed"
         )
         assert lag <= cycle_s + 0.015, "commands continued beyond one poll cycle after the switch went off"
         (on_mono, first_cmd), *_ = [e for e in rep["first_command_after_on"] if e[0] > t_armed]

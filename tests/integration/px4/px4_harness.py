@@ -185,7 +185,7 @@ class HoverController:
     kvz: float = 4.0
     # small: the backends here map thrust with the online hover estimate (conftest), which removes
     # most of the steady error by itself
-    kiz: float = 0.5
+    kiz: float = 1.5
     kxy: float = 1.2
     kvxy: float = 1.8
     iz: float = 0.0
@@ -198,7 +198,7 @@ class HoverController:
         x, y, z, vx, vy, vz = st
         self.log.append((now_s, x, y, z))
         ez = z_ref - z
-        if z < -0.3 and abs(ez) < 0.3:  # airborne and near the setpoint only (anti-windup)
+        if z < -0.3 and abs(ez) < 0.5:  # airborne and near the setpoint only (anti-windup)
             self.iz = max(-2.0, min(2.0, self.iz + self.kiz * ez * dt_s))
         az = self.kz * ez - self.kvz * vz + self.iz  # NED: negative = up
         roll = pitch = 0.0
