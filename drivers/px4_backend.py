@@ -798,17 +798,17 @@ class Px4Backend:
         if not st.connected or not st.armed or st.mode is not Px4Mode.OFFBOARD:
             return
         fut = link.request_modes(self.fallback_chain, "release_control")
-        try:
-            async with asyncio.timeout(self.confirm_timeout_s):
-                mode = await asyncio.wrap_future(fut)
-        except (TimeoutError, RuntimeError) as exc:
+        deadline = time.monotonic() + self.confirm_timeout_s
+        while not fut.done():
             silent_s = time.monotonic() - link.state.rx_s
             if silent_s > SILENT_LINK_S:
-                raise LinkLost(f"PX4 link lost ({self.url}): no frame for {silent_s * 1e3:.0f} ms") from exc
-            if isinstance(exc, TimeoutError):
-                raise CommandRejected(
-                    "release_control", "TIMEOUT", f"vehicle still {link.state.mode_name}"
-                ) from exc
+                raise LinkLost(f"PX4 link lost ({self.url}): no frame for {silent_s * 1e3:.0f} ms")
+            if time.monotonic() > deadline:
+                raise CommandRejected("release_control", "TIMEOUT", f"vehicle still {link.state.mode_name}")
+            await asyncio.sleep(STATE_POLL_S)
+        try:
+            mode = fut.result()
+        except RuntimeError as exc:
             raise CommandRejected("release_control", "REFUSED", str(exc)) from exc
         self._event("px4_released", f"vehicle now {mode}")
 

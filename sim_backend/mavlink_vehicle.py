@@ -247,6 +247,7 @@ class Px4Commander:
         self.rc_present = rc_present
         self.rc_ever = rc_present
         self.attitude_valid = True
+        self.preflight_failure: str | None = None  # a failing PX4 health check: its STATUSTEXT
         self.armed = False
         self.user_mode = Px4Mode.POSCTL  # PX4's initial user intention
         self.mode_after_disarm = Px4Mode.POSCTL
@@ -353,6 +354,8 @@ class Px4Commander:
         if self.armed:
             return Outcome(MAV_RESULT_ACCEPTED)
         mode = self.mode
+        if self.preflight_failure:
+            return Outcome(MAV_RESULT_TEMPORARILY_REJECTED, self.preflight_failure[:50])
         if not self.attitude_valid:
             return Outcome(MAV_RESULT_TEMPORARILY_REJECTED, "Arming denied: attitude estimate invalid")
         excepted = mode is Px4Mode.OFFBOARD and int(self.p["COM_RCL_EXCEPT"]) & COM_RCL_EXCEPT_OFFBOARD_BIT
@@ -706,6 +709,8 @@ class MavlinkVehicle:
     position_estimate : the vehicle has its own local position estimate (EKF2 with flow/vision/
         GPS); False is the paper's setup, where only the companion has one
     rc : the safety pilot's RC link is present at start
+    preflight_failure : make one of PX4's health checks fail: arming is refused with this text
+        (e.g. ``"Preflight Fail: Accel Sensor 0 missing"``), to test refusal handling
     event_log : JSON-lines file for tests: every received setpoint, command, mode change and
         failsafe, stamped with ``time.monotonic()`` (shared by processes on one machine)
     simulation : a ready simulator object with the :class:`sim_backend.sim.Simulation` API
@@ -727,6 +732,7 @@ class MavlinkVehicle:
         rc: bool = True,
         event_log: str | None = None,
         signing_key: bytes | None = None,
+        preflight_failure: str | None = None,
         simulation: Any | None = None,
     ) -> None:
         self.url = url
@@ -747,6 +753,7 @@ class MavlinkVehicle:
         merged: dict[str, float] = {"MPC_THR_HOVER": hover_norm}  # a tuned airframe's value (nominal model)
         merged.update(params or {})
         self.cmd = Px4Commander(merged, has_position=position_estimate, rc_present=rc)
+        self.cmd.preflight_failure = preflight_failure
         self.ctrl = ModeController(
             mass_kg=self.mass_kg, max_thrust_n=self.max_thrust_n, hover_norm=self.cmd.p["MPC_THR_HOVER"]
         )
@@ -1478,6 +1485,7 @@ def run_mavlink_vehicle(
     rc: bool = True,
     event_log: str | None = None,
     signing_key: bytes | None = None,
+    preflight_failure: str | None = None,
 ) -> int:
     """Run the simulated PX4 vehicle until SIGINT/SIGTERM or ``duration_s`` (blocking).
 
@@ -1498,6 +1506,7 @@ def run_mavlink_vehicle(
         rc=rc,
         event_log=event_log,
         signing_key=signing_key,
+        preflight_failure=preflight_failure,
     )
     installed: list[tuple[int, Any]] = []
     if threading.current_thread() is threading.main_thread():
@@ -1549,6 +1558,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--position-estimate", action="store_true")
     ap.add_argument("--no-rc", action="store_true")
     ap.add_argument("--event-log", default=None)
+    ap.add_argument("--preflight-fail", default=None, metavar="TEXT", help="refuse arming with this text")
+    ap.add_argument("--signing-key", default=None, metavar="HEX", help="32-byte MAVLink 2 key, hex")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
@@ -1565,6 +1576,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             position_estimate=args.position_estimate,
             rc=not args.no_rc,
             event_log=args.event_log,
+            preflight_failure=args.preflight_fail,
+            signing_key=bytes.fromhex(args.signing_key) if args.signing_key else None,
         )
     except (ConfigError, ValueError, IndexError) as exc:
         sys.stderr.write(f"sim-vehicle: error: {exc}\n")

@@ -19,6 +19,7 @@ from flightstack.runtime.backends import BackendUri
 G_M_S2 = 9.80665
 FORCE_POINTS = ("force_x", "force_y", "force_z")
 BACKEND_KIND = {"sim": "sim", "px4": "px4_companion_estimate", "asctec": "asctec"}
+IMU_TIMEOUT_S = {"sim": 0.1, "px4": 0.2, "asctec": 0.25}
 
 
 def nominal_vehicle(spec: Any) -> Any:
@@ -132,8 +133,14 @@ class Components:
         self.freeze_windows = tuple((f.start_s, f.end_s) for f in spec.faults if f.name == "loop_freeze")
         g = spec.geofence
         kind = BACKEND_KIND[uri.kind]
+        if uri.kind == "px4" and uri.options.get("position") == "vehicle":
+            kind = "px4_vehicle_estimate"
         self.supervisor_params = SupervisorParams(
             backend_kind=kind,
+            # IMU staleness: the sim delivers at 500 Hz; PX4 telemetry at 100+ Hz over a link that
+            # can hiccup; the AscTec LL serial path polls at ~34 Hz (a sample is normally up to
+            # ~55 ms old), so a 0.1 s limit would trip on ordinary scheduling stalls there
+            imu_timeout_s=IMU_TIMEOUT_S[uri.kind],
             fence_x_min_m=g.x_min_m,
             fence_x_max_m=g.x_max_m,
             fence_y_min_m=g.y_min_m,
