@@ -75,6 +75,7 @@ def _fly(
     realtime: bool = False,
     seed: int = 0,
     log_dir: str | None = None,
+    hooks: dict[str, Any] | None = None,
 ) -> tuple[float, Any]:
     """Fly a mission in-process; return (wall seconds, FlightResult)."""
     from flightstack.mission.schema import load_mission
@@ -94,6 +95,7 @@ def _fly(
             seed=seed,
             realtime=realtime,
             max_duration_s=seconds,
+            test_hooks=hooks,
         )
         wall = time.perf_counter() - t0
         res.log_bytes = log_path.stat().st_size if log_path.exists() else 0  # type: ignore[attr-defined]
@@ -156,19 +158,57 @@ def bench_realtime(quick: bool) -> dict[str, Any]:
 
 
 def bench_memory(quick: bool) -> dict[str, float]:
-    """Peak RSS of a long lockstep flight, in a fresh process; growth from 1/5 to the end."""
-    secs = 60.0 if quick else 600.0
-    code = (
-        "import resource\n"
-        "from flightstack.bench import _fly\n"
-        f"wall,res=_fly({str(MISSION_DIR / 'examples' / 'long_hover.yaml')!r}, seconds={secs})\n"
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss/1024.0, res.log_bytes, res.sim_s)\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=1800, cwd=ROOT)
-    if out.returncode != 0:
-        raise RuntimeError(out.stderr.strip().splitlines()[-1] if out.stderr else "memory run failed")
-    peak, log_bytes, sim_s = (float(v) for v in out.stdout.split()[-3:])
-    return {"peak_rss_mb": peak, "flight_s": sim_s, "log_bytes_per_min": log_bytes / max(sim_s, 1e-9) * 60.0}
+    """Peak RSS of long lockstep flights, each in a fresh process (imports included).
+
+    Two flight lengths (1/5 and all of the 10 minutes): the difference of their peaks is the
+    growth with flight length, which must be ~0. The RSS in flight is also sampled at 10 s and
+    at the end of the flight, before the post-flight report is computed.
+    """
+    lengths = (12.0, 60.0) if quick else (120.0, 600.0)
+    out: dict[str, float] = {}
+    for secs in lengths:
+        code = (
+            "import resource\n"
+            "from flightstack.bench import _fly, _rss_mb\n"
+            "marks = {}\n"
+            f"end = {secs} - 0.5\n"
+            "def hook(mt):\n"
+            "    if abs(mt - 10.0) < 0.005: marks['at_10s'] = _rss_mb()\n"
+            "    if abs(mt - end) < 0.005: marks['at_end'] = _rss_mb()\n"
+            f"mission = {str(MISSION_DIR / 'examples' / 'long_hover.yaml')!r}\n"
+            f"wall,res=_fly(mission, seconds={secs}, hooks={{'position_tick': hook}})\n"
+            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss/1024.0, res.log_bytes, res.sim_s,"
+            " marks.get('at_10s', 0.0), marks.get('at_end', 0.0))\n"
+        )
+        proc = subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, timeout=1800, cwd=ROOT
+        )
+        if proc.returncode != 0:
+            raise RuntimeError(proc.stderr.strip().splitlines()[-1] if proc.stderr else "memory run failed")
+        peak, log_bytes, sim_s, at10, at_end = (float(v) for v in proc.stdout.split()[-5:])
+        tag = f"{secs:.0f}s"
+        out[f"peak_rss_mb_{tag}"] = peak
+        out[f"rss_in_flight_10s_mb_{tag}"] = at10
+        out[f"rss_in_flight_end_mb_{tag}"] = at_end
+        out["flight_s"] = sim_s
+        out["log_bytes_per_min"] = log_bytes / max(sim_s, 1e-9) * 60.0
+        out["peak_rss_mb"] = peak
+    short, long_ = (f"{s:.0f}s" for s in lengths)
+    out["peak_growth_mb"] = out[f"peak_rss_mb_{long_}"] - out[f"peak_rss_mb_{short}"]
+    out["in_flight_growth_mb"] = out[f"rss_in_flight_end_mb_{long_}"] - out[f"rss_in_flight_10s_mb_{long_}"]
+    return out
+
+
+def _rss_mb() -> float:
+    """Current resident set size [MB] (Linux /proc)."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return math.nan
 
 
 def bench_px4(quick: bool) -> dict[str, float] | None:

@@ -40,9 +40,9 @@ This module reads files (``load_log``) but the metric functions are pure.
 from __future__ import annotations
 
 import csv
-import io
 import json
 import math
+from array import array
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -173,6 +173,88 @@ def _load_meta(path: Path) -> dict[str, Any] | None:
     return meta
 
 
+
+def _read_csv_columns(p: Path, warnings: list[str]) -> dict[str, np.ndarray]:
+    """Stream the CSV into one float64 array per numeric column (and a list per text column).
+
+    Streaming keeps memory at ~8 bytes per cell: a 10-minute flight log (60 000 rows x 60
+    columns) costs ~30 MB here, where materialising every row as Python strings cost ~500 MB.
+    """
+    try:
+        size = p.stat().st_size
+        with open(p, "rb") as fb:
+            if size:
+                fb.seek(size - 1)
+            ends_with_newline = size > 0 and fb.read(1) == b"\n"
+        with open(p, encoding="utf-8", newline="") as f:
+            reader = csv.reader(f)
+            header_row = next(reader, None)
+            if not header_row:
+                raise ConfigError("empty log (no header)", where=str(p))
+            header = [h.strip() for h in header_row]
+            dupes = sorted({h for h in header if header.count(h) > 1})
+            if dupes:
+                raise ConfigError(f"duplicate columns: {', '.join(dupes)}", where=str(p))
+            missing = [c for c in REQUIRED_COLUMNS if c not in header]
+            if missing:
+                raise ConfigError(f"missing columns: {', '.join(missing)}", where=str(p))
+            n = len(header)
+            num = [(i, name, array("d")) for i, name in enumerate(header) if name not in STRING_COLUMNS]
+            txt: list[tuple[int, str, list[str]]] = [
+                (i, name, []) for i, name in enumerate(header) if name in STRING_COLUMNS
+            ]
+            nan = math.nan
+            pending: list[str] | None = None
+            pending_line = 0
+            blank_since: int | None = None
+            line = 1
+            rows = 0
+
+            def consume(r: list[str], ln: int) -> None:
+                if len(r) != n:
+                    raise ConfigError(f"line {ln}: expected {n} fields, got {len(r)}", where=str(p))
+                for i, name, arr in num:
+                    c = r[i]
+                    try:
+                        arr.append(float(c) if c else nan)
+                    except ValueError:
+                        raise ConfigError(
+                            f"line {ln}: column {name!r} is not a number: {c!r}", where=str(p)
+                        ) from None
+                for i, _name, lst in txt:
+                    lst.append(r[i])
+
+            for row in reader:
+                line += 1
+                if not row:
+                    if blank_since is None:
+                        blank_since = line
+                    continue
+                if blank_since is not None:
+                    raise ConfigError(f"line {blank_since}: expected {n} fields, got 0", where=str(p))
+                if pending is not None:
+                    consume(pending, pending_line)
+                    rows += 1
+                pending, pending_line = row, line
+            if pending is not None:
+                if len(pending) != n or (blank_since is None and not ends_with_newline):
+                    warnings.append(f"line {pending_line}: incomplete last row dropped")
+                else:
+                    consume(pending, pending_line)
+                    rows += 1
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read log: {exc}", where=str(p)) from None
+    except csv.Error as exc:
+        raise ConfigError(f"malformed CSV: {exc}", where=str(p)) from None
+    if rows == 0:
+        raise ConfigError("log has a header but no rows", where=str(p))
+    columns: dict[str, np.ndarray] = {}
+    for _i, nm, arr in num:
+        columns[nm] = np.frombuffer(arr, dtype=np.float64)  # shares the array's buffer: no copy
+    for _i, nm, lst in txt:
+        columns[nm] = np.array(lst, dtype=str)
+    return {name: columns[name] for name in header}
+
 def load_log(path: str | Path) -> LogData:
     """Read a flight log (CSV, or ULog ``.ulg`` written by flightstack) and its sidecars.
 
@@ -196,43 +278,7 @@ def load_log(path: str | Path) -> LogData:
     if p.suffix.lower() == ".ulg":
         return _load_ulog(p)
     warnings: list[str] = []
-    try:
-        with open(p, encoding="utf-8", newline="") as f:
-            text = f.read()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"cannot read log: {exc}", where=str(p)) from None
-    try:
-        rows = list(csv.reader(io.StringIO(text, newline="")))
-    except csv.Error as exc:
-        raise ConfigError(f"malformed CSV: {exc}", where=str(p)) from None
-    if not rows or not rows[0]:
-        raise ConfigError("empty log (no header)", where=str(p))
-    header = [h.strip() for h in rows[0]]
-    dupes = sorted({h for h in header if header.count(h) > 1})
-    if dupes:
-        raise ConfigError(f"duplicate columns: {', '.join(dupes)}", where=str(p))
-    missing = [c for c in REQUIRED_COLUMNS if c not in header]
-    if missing:
-        raise ConfigError(f"missing columns: {', '.join(missing)}", where=str(p))
-    body = rows[1:]
-    while body and not body[-1]:
-        body.pop()
-    n = len(header)
-    if body and (len(body[-1]) != n or not text.endswith("\n")):
-        body.pop()
-        warnings.append(f"line {len(body) + 2}: incomplete last row dropped")
-    for i, r in enumerate(body):
-        if len(r) != n:
-            raise ConfigError(f"line {i + 2}: expected {n} fields, got {len(r)}", where=str(p))
-    if not body:
-        raise ConfigError("log has a header but no rows", where=str(p))
-    cells = list(zip(*body, strict=True))
-    columns: dict[str, np.ndarray] = {}
-    for name, col in zip(header, cells, strict=True):
-        if name in STRING_COLUMNS:
-            columns[name] = np.array(col, dtype=str)
-        else:
-            columns[name] = _parse_float_column(name, col, p)
+    columns = _read_csv_columns(p, warnings)
     t = columns["t_s"]
     if not np.isfinite(t).all():
         bad = int(np.flatnonzero(~np.isfinite(t))[0])
