@@ -92,6 +92,7 @@ class SimBackend:
         self.realtime = realtime
         self.lockstep_pacing = True
         self._script_changed = False
+        self._rc_dirty = False
         self.sim = Simulation(config, np.random.default_rng(seed))
         self.imu: Latest[ImuSample] = Latest()
         self.flow: Latest[FlowSample] = Latest()
@@ -195,6 +196,7 @@ class SimBackend:
             act = self._pilot[self._pilot_idx]
             self._pilot_idx += 1
             self._script_changed = True
+            self._rc_dirty = True  # the pilot moved a switch/stick: the receiver reports it now
             if act.action == "take_over":
                 self._override = True
             elif act.action == "release":
@@ -251,7 +253,8 @@ class SimBackend:
         if batch.battery:
             self.battery.publish(_shift(batch.battery[-1], off))
             self._counts["battery"] += len(batch.battery)
-        if flight_t_s >= self._next_rc_s:
+        if flight_t_s >= self._next_rc_s or self._rc_dirty:
+            self._rc_dirty = False
             self._next_rc_s = flight_t_s + 1.0 / RC_RATE_HZ
             s = self._stick
             self.rc.publish(

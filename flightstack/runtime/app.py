@@ -394,6 +394,11 @@ class Flight:
         self._estimator_inline = True
         if hasattr(self.backend, "lockstep_pacing"):
             self.backend.lockstep_pacing = False
+        clock = getattr(loop, "lockstep_clock", None)
+        send_nowait = getattr(self.backend, "send_motors_nowait", None)
+        if clock is not None and send_nowait is not None:
+            await self._attitude_lockstep(clock, period, send_nowait)
+            return
         t0 = loop.time()
         k = 0
         while not self._done:
@@ -404,6 +409,36 @@ class Flight:
             start = loop.time()
             await self._attitude_step(start)
             self.att_stats.tick(start, deadline, 0.0)
+
+    async def _attitude_lockstep(
+        self, clock: Any, period: float, send_nowait: Callable[[MotorCommand], None]
+    ) -> None:
+        """Lockstep: the attitude loop rides the virtual clock as a periodic callback (a timer
+        interrupt): each 2 ms deadline is hit exactly, without an event-loop round trip. This
+        task owns it: it lives as long as the loop should, and re-raises its failures."""
+        loop = asyncio.get_running_loop()
+        failed: asyncio.Future[None] = loop.create_future()
+        feed = self._estimator_feed
+        compute = self._attitude_compute
+        stats = self.att_stats
+
+        def tick(t: float) -> None:
+            try:
+                feed()
+                cmd = compute(t)
+                if cmd is not None:
+                    send_nowait(cmd)
+                stats.tick(t, t)
+            except BaseException as exc:  # handed to the owning task, which stops the flight
+                clock.remove_periodic(handle)
+                if not failed.done():
+                    failed.set_exception(exc)
+
+        handle = clock.add_periodic(period, loop.time(), tick)
+        try:
+            await failed
+        finally:
+            clock.remove_periodic(handle)
 
     def _attitude_compute(self, now_s: float) -> MotorCommand | None:
         if not self._autonomous:

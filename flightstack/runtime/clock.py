@@ -64,6 +64,9 @@ class _VirtualSelector(selectors.BaseSelector):
             ready = []
         if ready or timeout is not None and timeout <= 0:
             return ready
+        if timeout is None and self._clock.has_periodic():
+            self._clock.advance_to_next_periodic()
+            return []
         if timeout is None:
             # Nothing scheduled in virtual time: only real I/O could wake us. Wait a bounded
             # real time for it, then declare a deadlock rather than hang forever.
@@ -75,23 +78,84 @@ class _VirtualSelector(selectors.BaseSelector):
         return []
 
 
+class _Periodic:
+    __slots__ = ("period_s", "t0_s", "k", "fn", "next_s")
+
+    def __init__(self, period_s: float, t0_s: float, fn: Callable[[float], None]) -> None:
+        self.period_s = period_s
+        self.t0_s = t0_s
+        self.k = 1
+        self.fn = fn
+        self.next_s = t0_s + period_s
+
+
 class LockstepClock:
-    """Virtual flight time; ``advance_by`` runs the hooks (plant stepping) before time moves."""
+    """Virtual flight time; ``advance_by`` runs the hooks (plant stepping) before time moves.
+
+    Periodic callbacks (``add_periodic``) are the lockstep form of a hardware timer interrupt:
+    while virtual time moves, each of their deadlines is stopped at exactly (plant stepped up to
+    it, then the callback run), without an event-loop round trip. The runtime uses one for the
+    500 Hz attitude loop, owned by a task of the flight's TaskGroup that re-raises anything the
+    callback raises.
+    """
 
     def __init__(self, start_s: float = 0.0, deadlock_timeout_s: float = 5.0) -> None:
         self.now_s = start_s
         self.deadlock_timeout_s = deadlock_timeout_s
         self.deadlocked = False
         self._hooks: list[AdvanceHook] = []
+        self._periodic: list[_Periodic] = []
 
     def add_advance_hook(self, hook: AdvanceHook) -> None:
         self._hooks.append(hook)
 
+    def add_periodic(self, period_s: float, t0_s: float, fn: Callable[[float], None]) -> object:
+        """Call ``fn(t)`` at t = t0 + k period (k = 1, 2, ...); returns a handle."""
+        p = _Periodic(period_s, t0_s, fn)
+        self._periodic.append(p)
+        return p
+
+    def remove_periodic(self, handle: object) -> None:
+        if handle in self._periodic:
+            self._periodic.remove(handle)  # type: ignore[arg-type]
+
+    def has_periodic(self) -> bool:
+        return bool(self._periodic)
+
+    def _run_hooks(self, t_s: float) -> None:
+        for hook in self._hooks:
+            hook(t_s)
+
     def advance_by(self, dt_s: float) -> None:
         target = self.now_s + dt_s
-        for hook in self._hooks:
-            hook(target)
+        periodic = self._periodic
+        if periodic:
+            eps = 1e-9
+            while True:
+                p = min(periodic, key=_next_s) if len(periodic) > 1 else periodic[0]
+                t = p.next_s
+                if t > target + eps:
+                    break
+                self._run_hooks(t)
+                self.now_s = t
+                p.k += 1
+                p.next_s = p.t0_s + p.k * p.period_s
+                p.fn(t)
+                if not periodic:
+                    break
+                periodic = self._periodic
+            if target < self.now_s:
+                target = self.now_s
+        self._run_hooks(target)
         self.now_s = target
+
+    def advance_to_next_periodic(self) -> None:
+        nxt = min(p.next_s for p in self._periodic)
+        self.advance_by(max(nxt - self.now_s, 0.0))
+
+
+def _next_s(p: _Periodic) -> float:
+    return p.next_s
 
 
 class LockstepEventLoop(asyncio.SelectorEventLoop):
