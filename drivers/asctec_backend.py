@@ -1016,7 +1016,10 @@ class AsctecBackend:
             detail = "no attitude command"
         else:
             detail = ""
-        state = (self._connected, self._motors_on, self._vehicle_allows, mode, self._emergency, detail)
+        # the vehicle flies our commands only while it allows serial control AND we have not
+        # released it (pilot override or release_control latch until resume_control/arm)
+        accepted = self._vehicle_allows and not self._latched
+        state = (self._connected, self._motors_on, accepted, mode, self._emergency, detail)
         if (
             not force
             and state == self._link_state
@@ -1030,7 +1033,7 @@ class AsctecBackend:
                 now,
                 connected=self._connected,
                 armed=self._motors_on,
-                autonomy_accepted=self._vehicle_allows,
+                autonomy_accepted=accepted,
                 vehicle_mode=mode,
                 emergency=self._emergency,
                 detail=detail,

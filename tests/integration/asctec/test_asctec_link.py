@@ -113,7 +113,12 @@ async def scenario(emulator, mode: str, baud: int) -> None:
         emu.toggle_serial_enable()
         await wait_for(lambda: b.rc.get().override and not b.link.get().autonomy_accepted, 1.0, "override")
         emu.toggle_serial_enable()
-        await wait_for(lambda: not b.rc.get().override and b.link.get().autonomy_accepted, 1.5, "switch back")
+        await wait_for(lambda: not b.rc.get().override, 1.5, "switch back")
+        # released by the pilot: the vehicle allows serial control again, but the backend stays
+        # latched (not flying our commands) until the runtime's safety gate resumes control
+        assert not b.link.get().autonomy_accepted
+        await b.resume_control()
+        await wait_for(lambda: b.link.get().autonomy_accepted, 1.5, "resumed")
 
         # ---- arm the AscTec way and hover
         async with asyncio.timeout(4.0):
@@ -138,13 +143,15 @@ async def scenario(emulator, mode: str, baud: int) -> None:
         assert b.rc.get().override
         # the stack keeps sending (as a runtime that has not reacted yet would): all suppressed
         sup0 = b.commands_suppressed
-        t_on = await wait_for(lambda: b.link.get().autonomy_accepted, 3.0, "serial-enable back on")
+        t_on = await wait_for(lambda: not b.rc.get().override, 3.0, "serial-enable back on")
         await asyncio.sleep(0.5)
         assert b.link.get().vehicle_mode == "manual"  # no resume until the safety gate says so
+        assert not b.link.get().autonomy_accepted  # latched: not flying our commands yet
         assert b.commands_suppressed > sup0 + 100
         t_resume = time.monotonic()
         await b.resume_control()
         await wait_for(lambda: b.link.get().vehicle_mode == "serial", 0.5, "resumed commanding")
+        assert b.link.get().autonomy_accepted
         assert t_resume - t_on > 0.4
 
         # ---- RC lost (t = 9 s): LL emergency, serial disabled
