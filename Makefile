@@ -24,7 +24,7 @@ test-long: $(STAMP)
 	$(BIN)/python -m pytest -q -p no:cacheprovider -m "long or not long"
 
 bench: $(STAMP)
-	$(BIN)/flightstack bench
+	$(BIN)/flightstack bench --markdown docs/benchmarks.md
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

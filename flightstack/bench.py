@@ -397,10 +397,41 @@ def _spread(s: dict[str, float] | None) -> str:
     return f"{s['min']:.3g}..{s['max']:.3g} (n={int(s['n'])})"
 
 
-def bench_main(quick: bool = False, as_json: bool = False) -> int:
+def render_markdown(r: dict[str, Any]) -> str:
+    """docs/benchmarks.md: the table, the machine, how to reproduce."""
+    m = r["machine"]
+    lines = [
+        "# Benchmarks",
+        "",
+        "Produced by `flightstack bench --markdown docs/benchmarks.md` (`make bench` prints the same",
+        "table). Every figure is a median over repeats with its spread; ratios are taken side by side",
+        "in the same run, so a noisy shared machine still gives a fair comparison. CI runs",
+        "`flightstack bench --quick --json` so the benchmark cannot rot (it asserts no timings).",
+        "",
+        f"Machine: {m['platform']}, {m['cpus']} CPUs ({m['processor']}), Python {m['python']}; "
+        f"run {m['date_utc']} UTC{' (quick)' if r.get('quick') else ''}.",
+        "",
+        "```",
+        render_table(r),
+        "```",
+        "",
+        "Memory detail: " + json.dumps((r["details"] or {}).get("memory")),
+        "",
+        "How to reproduce: `make bench` (or `flightstack bench --json` for one JSON object with the",
+        "keys `cascade_tick_us`, `estimator_update_us`, `plant_rtf`, `closed_loop_rtf`, `rotorpy_rtf`,",
+        "`rtf_ratio_vs_rotorpy`, `rt_attitude_p99_ms`, `rt_missed_pct`, `peak_rss_mb`,",
+        "`log_bytes_per_min`). The RotorPy peer needs `pip install -e \".[bench]\"`.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def bench_main(quick: bool = False, as_json: bool = False, markdown: str | None = None) -> int:
     r = run_bench(quick)
     if as_json:
         sys.stdout.write(json.dumps(r) + "\n")
     else:
         print(render_table(r))
+    if markdown:
+        Path(markdown).write_text(render_markdown(r))
     return 0

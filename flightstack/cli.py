@@ -121,6 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="benchmarks")
     b.add_argument("--quick", action="store_true")
     b.add_argument("--json", action="store_true")
+    b.add_argument("--markdown", default=None, metavar="FILE", help="also write the table as Markdown")
     return p
 
 
@@ -179,7 +180,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "bench":
         from flightstack.bench import bench_main
 
-        return bench_main(quick=args.quick, as_json=args.json)
+        return bench_main(quick=args.quick, as_json=args.json, markdown=args.markdown)
     raise ConfigError(f"unknown command {args.command!r}")
 
 
