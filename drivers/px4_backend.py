@@ -96,14 +96,17 @@ log = logging.getLogger(__name__)
 G_M_S2 = 9.80665
 RAD_TO_DEG = 180.0 / math.pi
 PRESTREAM_RATE_HZ = 50.0  # setpoints before OFFBOARD (PX4 needs > 2 Hz; observed scripts used 50)
+RESUME_STREAM_RATE_HZ = 100.0  # the position loop's own rate
 STATE_POLL_S = 0.005  # heartbeat-confirmation polling
 MAV_LANDED_STATE_IN_AIR = 2
 HOVER_LOG_STEP_NORM = 0.01  # log the hover-thrust estimate when it moves by this much
 MAX_SPOOLUP_WAIT_S = 5.0  # COM_SPOOLUP_TIME's own maximum
 RATE_WINDOW_S = 1.0  # setpoint rate: sends in the last second
+SLOW_CALL_MS = 20.0  # a set_attitude await longer than this is counted (it delays the position loop)
+MAVSDK_DRAIN_S = 4.0  # close() waits this long for MAVSDK calls in flight (its retries take ~3 s)
 SILENT_LINK_S = 0.2  # a vehicle streaming 250 Hz telemetry that says nothing this long is gone
 STATUSTEXT_WAIT_S = 0.05  # how long a refusal waits for the vehicle's reason text
-MIN_HOVER_SAMPLES = 300  # ~3 s of flight at the position loop's 100 Hz before a learned value is used
+MIN_HOVER_LEARN_S = 3.0  # flight time the estimate needs before it is applied at an arming
 FALLBACK_CHAINS: dict[str, tuple[Px4Mode, ...]] = {
     # PX4 has no position estimate: Altitude mode flies on baro with the pilot's sticks; where
     # the pilot's RC is missing PX4 refuses ALTCTL and LAND descends level (PX4's DESCEND).
@@ -133,6 +136,11 @@ def _mavsdk_log(level: LogLevel, message: str, file: str | None, line: int) -> b
 _mavsdk_log_routed = False
 
 
+def _retrieve(task: asyncio.Future[Any]) -> None:
+    if not task.cancelled():
+        task.exception()  # consumed: an abandoned call's error is not worth a warning at exit
+
+
 # ----------------------------------------------------------------------------- hover thrust
 
 
@@ -152,6 +160,7 @@ class HoverThrustEstimator:
     """
 
     __slots__ = (
+        "airborne_s",
         "prior_norm",
         "value",
         "tau_s",
@@ -176,6 +185,7 @@ class HoverThrustEstimator:
         self.signal_tau_s = signal_tau_s
         self.bound_frac = bound_frac
         self.samples = 0
+        self.airborne_s = 0.0  # flight time the estimate has learned from
         self._cmd: float | None = None
         self._acc = 0.0
         self._t = 0.0
@@ -205,6 +215,7 @@ class HoverThrustEstimator:
         hi = min(0.95, self.prior_norm * (1.0 + self.bound_frac))
         self.value = min(hi, max(lo, self.value + b * (meas - self.value)))
         self.samples += 1
+        self.airborne_s += dt
         return self.value
 
 
@@ -228,7 +239,9 @@ class Px4Backend:
     connect_timeout_s : how long ``connect`` waits for an autopilot heartbeat
     command_timeout_s : bound on each MAVSDK command and parameter read
     confirm_timeout_s : how long an accepted command may take to show on the heartbeat
-    offboard_prestream_s : setpoint stream before ``offboard.start()``
+    offboard_prestream_s : setpoint stream before ``offboard.start()`` when arming
+    resume_prestream_s : the same for ``resume_control`` (short: the runtime awaits it in its
+        position loop), streamed at 100 Hz
     setpoint_type : ``attitude`` (``offboard.set_attitude``) or ``attitude_rate``
         (``set_attitude_rate`` with body rates ``rate_gain_1_s * attitude error`` + yaw-rate feed-forward)
     rate_gain_1_s : attitude-error gain for ``attitude_rate`` [1/s] (PX4's MC_ROLL_P default 6.5)
@@ -239,6 +252,9 @@ class Px4Backend:
         next ``arm()``; see the module docstring for why)
     wait_spoolup : ``arm()`` returns only after PX4's ``COM_SPOOLUP_TIME`` (streaming idle meanwhile)
     signing_key : 32-byte MAVLink 2 key; the vehicle link is then signed both ways (docs/px4.md)
+    offboard_switch_channel : RC channel of the pilot's offboard switch (PX4's RC_MAP_OFFB_SW,
+        default 5); after a takeover, ``rc.override`` clears when the pilot flips it back, and
+        ``resume_control`` is allowed again. None: a takeover holds until the next arming
     on_event : ``on_event(kind, detail)`` for the runtime's event log (called on the event loop)
     """
 
@@ -259,6 +275,7 @@ class Px4Backend:
         command_timeout_s: float = 3.0,
         confirm_timeout_s: float = 1.5,
         offboard_prestream_s: float = 0.3,
+        resume_prestream_s: float = 0.06,
         setpoint_type: str = "attitude",
         rate_gain_1_s: float = 6.5,
         check_params: bool = True,
@@ -267,6 +284,7 @@ class Px4Backend:
         hover_thrust_online: bool = False,
         wait_spoolup: bool = True,
         signing_key: bytes | None = None,
+        offboard_switch_channel: int | None = 5,
         on_event: Callable[[str, str], None] | None = None,
     ) -> None:
         if position_source not in POSITION_SOURCES:
@@ -287,8 +305,12 @@ class Px4Backend:
         ):
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"must be > 0 s, got {v!r}", where=field)
-        if not (math.isfinite(offboard_prestream_s) and offboard_prestream_s >= 0):
-            raise ConfigError(f"must be >= 0 s, got {offboard_prestream_s!r}", where="offboard_prestream_s")
+        for field, v in (
+            ("offboard_prestream_s", offboard_prestream_s),
+            ("resume_prestream_s", resume_prestream_s),
+        ):
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"must be >= 0 s, got {v!r}", where=field)
         if hover_thrust_norm is not None and not 0.05 <= hover_thrust_norm <= 0.95:
             raise ConfigError(
                 f"must be in [0.05, 0.95], got {hover_thrust_norm!r}", where="hover_thrust_norm"
@@ -303,6 +325,7 @@ class Px4Backend:
         self.command_timeout_s = command_timeout_s
         self.confirm_timeout_s = confirm_timeout_s
         self.offboard_prestream_s = offboard_prestream_s
+        self.resume_prestream_s = resume_prestream_s
         self.setpoint_type = setpoint_type
         self.rate_gain_1_s = rate_gain_1_s
         self.check_params = check_params
@@ -311,6 +334,7 @@ class Px4Backend:
         self.hover_thrust_online = hover_thrust_online
         self.wait_spoolup = wait_spoolup
         self.signing_key = signing_key
+        self.offboard_switch_channel = offboard_switch_channel
         self.on_event = on_event
         self.fallback_chain = FALLBACK_CHAINS[position_source]
         self._hover_prior = hover_thrust_norm
@@ -336,12 +360,22 @@ class Px4Backend:
         self._system: Any = None
         self._action: ActionAsync | None = None
         self._offboard: OffboardAsync | None = None
+        self._sync_offboard: Any = None
         self._param: ParamAsync | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._queue: asyncio.Queue[tuple[str, str]] | None = None
         self._closed = False
+        self._inflight: set[asyncio.Future[Any]] = set()
+        self._last_link_stats: dict[str, float] = {}
         self._last_norm = 0.0
-        self._n = {"setpoints_sent": 0, "setpoints_gated": 0, "setpoints_invalid": 0, "setpoint_errors": 0}
+        self._n = {
+            "setpoints_sent": 0,
+            "setpoints_gated": 0,
+            "setpoints_invalid": 0,
+            "setpoint_errors": 0,
+            "setpoint_slow_calls": 0,
+        }
+        self._call_max_ms = 0.0
         self._sp_times: collections.deque[float] = collections.deque(maxlen=2000)  # last sends, for the rate
 
     # ------------------------------------------------------------------ events
@@ -393,6 +427,7 @@ class Px4Backend:
             fallback_chain=self.fallback_chain,
             on_event=self._on_link_event,
             signing_key=self.signing_key,
+            offboard_switch_channel=self.offboard_switch_channel,
         )
         link.start()  # BackendUnreachable if the device cannot be opened
         self._link = link
@@ -426,6 +461,9 @@ class Px4Backend:
                 )
             self._action = ActionAsync(system)
             self._offboard = OffboardAsync(system)
+            # the wrapped synchronous plugin of mavsdk 4.1.0 (pinned), for the non-blocking setpoint call
+            plugin = getattr(self._offboard, "_plugin", None)
+            self._sync_offboard = plugin if hasattr(plugin, "set_attitude") else None
             self._param = ParamAsync(system)
         except BaseException:
             await self._teardown()
@@ -459,13 +497,27 @@ class Px4Backend:
         self._closed = True
         if self._link is not None:
             self._link.close_gate("backend closed")
+        if self._n["setpoint_slow_calls"]:
+            log.warning(
+                "%d set_attitude calls took over %.0f ms (max %.1f ms): the position loop was delayed",
+                self._n["setpoint_slow_calls"],
+                SLOW_CALL_MS,
+                self._call_max_ms,
+            )
         await self._teardown()
 
     async def _teardown(self) -> None:
+        if self._inflight:  # let MAVSDK finish what it is doing (its own timeouts bound it)
+            _, pending = await asyncio.wait(set(self._inflight), timeout=MAVSDK_DRAIN_S)
+            for task in pending:
+                task.add_done_callback(_retrieve)
+            if pending:
+                log.warning("%d MAVSDK call(s) still running at close", len(pending))
         for plugin in (self._action, self._offboard, self._param):
             if plugin is not None:
                 plugin.destroy()
         self._action = self._offboard = self._param = None
+        self._sync_offboard = None
         m, self._mavsdk = self._mavsdk, None
         if m is not None:
             loop = asyncio.get_running_loop()
@@ -477,6 +529,7 @@ class Px4Backend:
         link, self._link = self._link, None
         if link is not None:
             link.stop()
+            self._last_link_stats = link.stats()  # link_stats() after close still reports the link
 
     # ------------------------------------------------------------------ helpers
     def _require(self) -> VehicleLink:
@@ -516,20 +569,21 @@ class Px4Backend:
         yaw = imu.yaw_rad if imu is not None else 0.0
         return Attitude(0.0, 0.0, yaw * RAD_TO_DEG, thrust_norm)
 
-    async def _prestream(self, att: Attitude) -> None:
+    async def _prestream(
+        self, att: Attitude, seconds: float | None = None, rate_hz: float = PRESTREAM_RATE_HZ
+    ) -> None:
         assert self._offboard is not None
-        n = max(1, int(round(self.offboard_prestream_s * PRESTREAM_RATE_HZ)))
+        n = max(1, int(round((self.offboard_prestream_s if seconds is None else seconds) * rate_hz)))
         for i in range(n):
             await self._offboard.set_attitude(att)
             if i + 1 < n:
-                await asyncio.sleep(1.0 / PRESTREAM_RATE_HZ)
+                await asyncio.sleep(1.0 / rate_hz)
 
     async def _start_offboard(self, link: VehicleLink) -> None:
         assert self._offboard is not None
         since = time.monotonic()
         try:
-            async with asyncio.timeout(self.command_timeout_s):
-                await self._offboard.start()
+            await self._mavsdk_call(self._offboard.start())
         except OffboardError as exc:
             raise await self._rejected(
                 "offboard", mavlink2.MAV_CMD_DO_SET_MODE, since, exc.result.name
@@ -565,13 +619,29 @@ class Px4Backend:
             await self._offboard.set_attitude(idle)
             await asyncio.sleep(1.0 / PRESTREAM_RATE_HZ)
 
+    async def _mavsdk_call(self, coro: Any) -> Any:
+        """Await one blocking MAVSDK call, giving up after ``command_timeout_s``.
+
+        MAVSDK runs each call on the event loop's default executor; a call we stop waiting for
+        keeps its thread until MAVSDK's own timeout ends it, and after ``Mavsdk.destroy()`` it
+        would never return (the process would then hang at exit). So the call runs as a task
+        kept in ``_inflight``, and ``close()`` waits for those before destroying MAVSDK.
+        """
+        task = asyncio.ensure_future(coro)  # bounded by MAVSDK's own timeouts; drained in close()
+        self._inflight.add(task)
+        task.add_done_callback(self._inflight.discard)
+        done, _ = await asyncio.wait({task}, timeout=self.command_timeout_s)
+        if not done:
+            task.add_done_callback(_retrieve)
+            raise TimeoutError(f"MAVSDK call did not return within {self.command_timeout_s:g} s")
+        return task.result()
+
     async def _read_param(self, name: str) -> float:
         assert self._param is not None
         spec = PX4_PARAMS[name]
-        async with asyncio.timeout(self.command_timeout_s):
-            if spec.is_int:
-                return float(await self._param.get_param_int(name))
-            return float(await self._param.get_param_float(name))
+        if spec.is_int:
+            return float(await self._mavsdk_call(self._param.get_param_int(name)))
+        return float(await self._mavsdk_call(self._param.get_param_float(name)))
 
     async def _read_params(self, names: tuple[str, ...]) -> dict[str, float]:
         out: dict[str, float] = {}
@@ -579,7 +649,12 @@ class Px4Backend:
             try:
                 out[name] = await self._read_param(name)
             except (ParamError, TimeoutError) as exc:
-                self._event("px4_param_unreadable", f"{name}: {getattr(exc, 'result', 'TIMEOUT')}")
+                result = getattr(exc, "result", None)
+                self._event(
+                    "px4_param_unreadable", f"{name}: {result.name if result is not None else 'TIMEOUT'}"
+                )
+                if result is None or result.name == "TIMEOUT":
+                    break  # the vehicle does not answer: the rest would time out too, one by one
         self.param_values.update(out)
         return out
 
@@ -608,22 +683,6 @@ class Px4Backend:
         if self.wait_spoolup:
             names = names + ("COM_SPOOLUP_TIME",)
         values = await self._read_params(names)
-        if self._hover_prior is None:
-            h = values.get("MPC_THR_HOVER")
-            if h is None or not 0.05 <= h <= 0.95:
-                raise PreArmCheckFailed("px4_hover_thrust", f"MPC_THR_HOVER unreadable or implausible ({h})")
-            self._hover_prior = h
-            self.hover = HoverThrustEstimator(h)
-            self.hover_applied_norm = h
-            self._event("px4_hover_thrust", f"prior {h:.3f} from MPC_THR_HOVER")
-        est = self.hover
-        if est is not None and not self.hover_thrust_online and est.samples >= MIN_HOVER_SAMPLES:
-            if self.hover_applied_norm is None or abs(est.value - self.hover_applied_norm) >= 1e-4:
-                self._event(
-                    "px4_hover_thrust",
-                    f"applying {est.value:.3f} learned in flight (was {self.hover_applied_norm})",
-                )
-            self.hover_applied_norm = est.value
         if self.check_params:
             self.param_findings = check_offboard_params(
                 values, position_source=self.position_source, strict=self.strict_params
@@ -636,6 +695,22 @@ class Px4Backend:
                 detail = "; ".join(f"{f.name}={f.value}: {f.reason}" for f in refused)
                 self._event("px4_param_refused", detail)
                 raise PreArmCheckFailed("px4_params", detail)
+        if self._hover_prior is None:
+            h = values.get("MPC_THR_HOVER")
+            if h is None or not 0.05 <= h <= 0.95:
+                raise PreArmCheckFailed("px4_hover_thrust", f"MPC_THR_HOVER unreadable or implausible ({h})")
+            self._hover_prior = h
+            self.hover = HoverThrustEstimator(h)
+            self.hover_applied_norm = h
+            self._event("px4_hover_thrust", f"prior {h:.3f} from MPC_THR_HOVER")
+        est = self.hover
+        if est is not None and not self.hover_thrust_online and est.airborne_s >= MIN_HOVER_LEARN_S:
+            if self.hover_applied_norm is None or abs(est.value - self.hover_applied_norm) >= 1e-4:
+                self._event(
+                    "px4_hover_thrust",
+                    f"applying {est.value:.3f} learned in flight (was {self.hover_applied_norm})",
+                )
+            self.hover_applied_norm = est.value
         link.prestream()
         try:
             await self._prestream(self._idle_attitude(0.0))
@@ -643,8 +718,7 @@ class Px4Backend:
                 await self._start_offboard(link)
             since = time.monotonic()
             try:
-                async with asyncio.timeout(self.command_timeout_s):
-                    await self._action.arm()
+                await self._mavsdk_call(self._action.arm())
             except ActionError as exc:
                 raise await self._rejected(
                     "arm", mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, since, exc.result.name
@@ -691,8 +765,7 @@ class Px4Backend:
             return
         since = time.monotonic()
         try:
-            async with asyncio.timeout(self.command_timeout_s):
-                await self._action.disarm()
+            await self._mavsdk_call(self._action.disarm())
         except ActionError as exc:
             raise await self._rejected(
                 "disarm", mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, since, exc.result.name
@@ -734,20 +807,39 @@ class Px4Backend:
         norm = 0.0 if norm < 0.0 else 1.0 if norm > 1.0 else norm
         now_mono = time.monotonic()
         link.feed(now_mono, now_mono - (self.clock() - cmd.timestamp_s))
+        t_call = time.perf_counter()
         try:
-            if self.setpoint_type == "attitude":
-                await off.set_attitude(
-                    Attitude(
-                        cmd.roll_rad * RAD_TO_DEG, cmd.pitch_rad * RAD_TO_DEG, cmd.yaw_rad * RAD_TO_DEG, norm
-                    )
+            sp: Attitude | AttitudeRate = (
+                Attitude(
+                    cmd.roll_rad * RAD_TO_DEG, cmd.pitch_rad * RAD_TO_DEG, cmd.yaw_rad * RAD_TO_DEG, norm
                 )
+                if self.setpoint_type == "attitude"
+                else self._rate_setpoint(cmd, norm)
+            )
+            sync = self._sync_offboard
+            if sync is not None:
+                # MAVSDK's set_attitude only queues a frame (a few us, never blocks on the vehicle);
+                # the asyncio wrapper would send it through the default executor: two thread
+                # hand-offs and GIL acquisitions per setpoint, and a rare 50-100 ms wait for a
+                # worker on a loaded 2-core machine, which stalls the position loop.
+                if isinstance(sp, Attitude):
+                    sync.set_attitude(sp)
+                else:
+                    sync.set_attitude_rate(sp)
+            elif isinstance(sp, Attitude):
+                await off.set_attitude(sp)
             else:
-                await off.set_attitude_rate(self._rate_setpoint(cmd, norm))
+                await off.set_attitude_rate(sp)
         except OffboardError as exc:
             self._n["setpoint_errors"] += 1
             log.debug("set_attitude failed: %s", exc)
             return
         self._n["setpoints_sent"] += 1
+        call_ms = (time.perf_counter() - t_call) * 1e3
+        if call_ms > self._call_max_ms:
+            self._call_max_ms = call_ms
+        if call_ms > SLOW_CALL_MS:
+            self._n["setpoint_slow_calls"] += 1
         self._sp_times.append(now_mono)
         self._last_norm = norm
         self._update_hover(norm)
@@ -813,7 +905,8 @@ class Px4Backend:
         self._event("px4_released", f"vehicle now {mode}")
 
     async def resume_control(self) -> None:
-        """Re-enter OFFBOARD after a release (not after a pilot takeover: the pilot keeps it)."""
+        """Re-enter OFFBOARD after a release, or after a pilot takeover once the pilot has flipped
+        the offboard switch back (PILOT_HAS_CONTROL while they have not)."""
         link = self._require()
         st = link.state
         if link.gate is Gate.ENGAGED and st.mode is Px4Mode.OFFBOARD:
@@ -831,7 +924,8 @@ class Px4Backend:
         )
         link.prestream()
         try:
-            await self._prestream(att)
+            # short and fast: the runtime awaits this inside its position loop (0.1 s stall limit)
+            await self._prestream(att, self.resume_prestream_s, RESUME_STREAM_RATE_HZ)
             await self._start_offboard(link)
         except BaseException:
             link.close_gate("resume failed")
@@ -848,11 +942,19 @@ class Px4Backend:
         recent = sum(1 for t in self._sp_times if now - t <= RATE_WINDOW_S)
         out: dict[str, float] = {k: float(v) for k, v in self._n.items()}
         out["setpoint_hz"] = recent / RATE_WINDOW_S
-        if self._link is not None:
-            out.update(self._link.stats())
+        out["setpoint_call_max_ms"] = self._call_max_ms
+        link_stats = self._link.stats() if self._link is not None else self._last_link_stats
+        if link_stats:
+            out.update(link_stats)
             out["dropped_frames"] = out.get("sp_dropped", 0.0)
         out["hover_thrust_norm"] = self.hover.value if self.hover is not None else math.nan
         out["hover_thrust_prior_norm"] = self.hover.prior_norm if self.hover is not None else math.nan
-        out["hover_thrust_applied_norm"] = self._hover_norm()
+        out["hover_thrust_applied_norm"] = (
+            self.hover.value
+            if self.hover_thrust_online and self.hover is not None
+            else self.hover_applied_norm
+            if self.hover_applied_norm is not None
+            else math.nan
+        )
         out["thrust_norm"] = self._last_norm
         return out

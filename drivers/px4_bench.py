@@ -52,8 +52,15 @@ def _percentile(sorted_vals: list[float], q: float) -> float:
 
 def _spawn(log_path: Path, port: int) -> subprocess.Popen[bytes]:
     env = {**os.environ, "MAVLINK20": "1", "PYTHONPATH": str(REPO)}
-    cmd = [sys.executable, "-m", "sim_backend.mavlink_vehicle", "--mavlink", f"udpout:127.0.0.1:{port}",
-           "--event-log", str(log_path)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "sim_backend.mavlink_vehicle",
+        "--mavlink",
+        f"udpout:127.0.0.1:{port}",
+        "--event-log",
+        str(log_path),
+    ]
     proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + START_TIMEOUT_S
     while time.monotonic() < deadline:
@@ -80,8 +87,14 @@ def _received(log_path: Path) -> list[tuple[float, float]]:
 
 
 async def _run(seconds: float, log_path: Path, port: int) -> dict[str, Any]:
-    b = Px4Backend(f"udpin://127.0.0.1:{port}", mass_kg=MASS_KG, hover_thrust_norm=HOVER_NORM,
-                   estimate_hover_thrust=False, check_params=False, connect_timeout_s=15.0)
+    b = Px4Backend(
+        f"udpin://127.0.0.1:{port}",
+        mass_kg=MASS_KG,
+        hover_thrust_norm=HOVER_NORM,
+        estimate_hover_thrust=False,
+        check_params=False,
+        connect_timeout_s=15.0,
+    )
     try:
         await b.connect()
         # OFFBOARD while disarmed: PX4 allows it with a live stream, and nothing has to fly
@@ -100,7 +113,8 @@ async def _run(seconds: float, log_path: Path, port: int) -> dict[str, Any]:
             norm = 0.30 + (k % 50000) * 2e-6
             thrust_n = norm * MASS_KG * G_M_S2 / HOVER_NORM
             await b.send_attitude(AttitudeThrustCommand(now, 0.0, 0.0, 0.0, thrust_n))
-            calls.setdefault(_f32(b.link_stats()["thrust_norm"]), now)
+            # the backend's own arithmetic (same operations, same order): the exact value sent
+            calls.setdefault(_f32(thrust_n * HOVER_NORM / (MASS_KG * G_M_S2)), now)
 
         # latency: paced like the position loop
         half = seconds / 2.0
@@ -125,8 +139,16 @@ async def _run(seconds: float, log_path: Path, port: int) -> dict[str, Any]:
         stats = b.link_stats()
     finally:
         await b.close()
-    return {"calls": calls, "t0": t0, "t_paced_end": t_paced_end, "t1": t1, "t_burst_end": t_burst_end,
-            "paced_calls": paced_calls, "burst_calls": m, "stats": stats}
+    return {
+        "calls": calls,
+        "t0": t0,
+        "t_paced_end": t_paced_end,
+        "t1": t1,
+        "t_burst_end": t_burst_end,
+        "paced_calls": paced_calls,
+        "burst_calls": m,
+        "stats": stats,
+    }
 
 
 def setpoint_rate_and_latency(seconds: float = 5.0) -> dict[str, Any]:

@@ -1,29 +1,31 @@
 """The PX4 backend's own MAVLink link to the vehicle: router, telemetry, setpoint gate, watchdog.
 
-Why a thread with its own pymavlink link (issue 7): MAVSDK re-sends the last offboard setpoint at
-20 Hz for as long as the process lives, so PX4's own ``COM_OF_LOSS_T`` can never catch a stalled
-control loop, and a watchdog living on the event loop stalls with it (a CPU-bound call in a loop
-task blocks every coroutine). This thread owns the vehicle's link itself:
+Why threads with their own pymavlink link (issue 7): MAVSDK re-sends the last offboard setpoint
+at 20 Hz for as long as the process lives, so PX4's own ``COM_OF_LOSS_T`` can never catch a
+stalled control loop, and a watchdog living on the event loop stalls with it (a CPU-bound call
+in a loop task blocks every coroutine). :class:`VehicleLink` owns the vehicle's link itself:
 
-    vehicle (UDP / serial / TCP)  <->  VehicleLink thread  <->  127.0.0.1 UDP  <->  MAVSDK
+    vehicle (UDP / serial / TCP)  <->  router thread  <->  127.0.0.1 UDP  <->  MAVSDK
+                                         watchdog thread (same link, own commands)
 
 - Every vehicle frame is forwarded unchanged to MAVSDK, so MAVSDK discovers, commands and
   streams exactly as if it were connected directly (mavsdk-probe.md); every MAVSDK frame is
   forwarded to the vehicle, except SET_ATTITUDE_TARGET while the **setpoint gate** is closed.
-- The thread decodes the vehicle's telemetry (HEARTBEAT, ATTITUDE, HIGHRES_IMU, RC_CHANNELS,
-  SYS_STATUS, LOCAL_POSITION_NED, EXTENDED_SYS_STATE, COMMAND_ACK, STATUSTEXT) straight into the
-  backend's ``Latest`` mailboxes: one decode per frame, no FIFO queues, and it keeps working
-  while the event loop is blocked.
-- The **watchdog** runs in this thread: when the backend's setpoints stop (no ``send_attitude``
-  call for ``timeout_s``) or go stale (the newest setpoint was computed more than ``timeout_s``
-  ago), it closes the gate and itself sends ``DO_SET_MODE`` down the fallback chain (for the
-  companion position source ALTCTL then LAND; for the vehicle source HOLD then LAND) until the
-  heartbeat shows the vehicle out of OFFBOARD. With the gate closed PX4's own ``COM_OF_LOSS_T``
-  fires too, as a second line.
+- The router thread decodes the vehicle's telemetry (HEARTBEAT, ATTITUDE, HIGHRES_IMU,
+  RC_CHANNELS, SYS_STATUS, LOCAL_POSITION_NED, EXTENDED_SYS_STATE, COMMAND_ACK, STATUSTEXT)
+  straight into the backend's ``Latest`` mailboxes: one decode per frame, no FIFO queues, and it
+  keeps working while the event loop is blocked.
+- The **watchdog** has a thread of its own (one GIL hand-over per 5 ms wake-up, so a CPU-bound
+  event loop cannot make it late the way it makes the busy router late): when the setpoints
+  stop (no ``send_attitude`` call for ``timeout_s``) or go stale (the newest setpoint was
+  computed more than ``timeout_s`` ago), it closes the gate and itself sends ``DO_SET_MODE``
+  down the fallback chain (for the companion position source ALTCTL then LAND; for the vehicle
+  source HOLD then LAND) until the heartbeat shows the vehicle out of OFFBOARD. With the gate
+  closed PX4's own ``COM_OF_LOSS_T`` fires too, as a second line.
 - The gate also closes the instant a heartbeat shows the vehicle left OFFBOARD (pilot switch,
   PX4 failsafe), on link loss and on ``release_control``: the stack stops commanding within one
   frame of noticing, without waiting for MAVSDK's own 3 s heartbeat watchdog.
-- Optional MAVLink 2 signing (protocols.md D): MAVSDK 4.1 cannot sign, so with a key the thread
+- Optional MAVLink 2 signing (protocols.md D): MAVSDK 4.1 cannot sign, so with a key the router
   verifies the vehicle's signatures and re-signs every forwarded MAVSDK frame (keeping MAVSDK's
   system/component ids) and its own commands.
 
@@ -254,6 +256,7 @@ HIGHRES_FRESH_S = 0.1  # older HIGHRES_IMU accel is not paired with an ATTITUDE 
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
 MAV_AUTOPILOT_INVALID = 8
 UINT16_MAX = 65535
+OFFBOARD_SWITCH_ON_PWM = 1750  # PX4's RC_OFFB_TH 0.75 of a 1000-2000 us channel
 
 
 class Gate(enum.Enum):
@@ -342,6 +345,9 @@ class VehicleLink:
         ``connected``, ``link_lost``, ``link_restored``, ``mode``, ``armed``, ``disarmed``,
         ``left_offboard``, ``watchdog_trip``, ``mode_request``, ``error``
     signing_key : 32-byte MAVLink 2 signing key, or None
+    offboard_switch_channel : RC channel of the pilot's offboard switch (PX4's RC_MAP_OFFB_SW);
+        after a takeover, the switch back to "on" is the pilot handing back. None: no switch, a
+        takeover holds until the next arming
     """
 
     def __init__(
@@ -355,6 +361,7 @@ class VehicleLink:
         fallback_chain: tuple[Px4Mode, ...],
         on_event: Callable[[str, str], None],
         signing_key: bytes | None = None,
+        offboard_switch_channel: int | None = 5,
         source_system: int = 245,
         source_component: int = MAV_COMP_ID_ONBOARD_COMPUTER,
     ) -> None:
@@ -371,6 +378,8 @@ class VehicleLink:
         self.fallback_chain = fallback_chain
         self.on_event = on_event
         self.signing_key = signing_key
+        self.offboard_switch_channel = offboard_switch_channel
+        self._offboard_switch_on = True
         self.source_system = source_system
         self.source_component = source_component
         self.watchdog = SetpointWatchdog(watchdog_timeout_s)
@@ -461,7 +470,10 @@ class VehicleLink:
 
     @property
     def pilot_override(self) -> bool:
-        return self._pilot_override
+        """The pilot took the vehicle out of OFFBOARD and still has it (switch not back)."""
+        return self._pilot_override and not (
+            self.offboard_switch_channel is not None and self._offboard_switch_on
+        )
 
     def prestream(self) -> None:
         """Let setpoints through (before OFFBOARD and arming); the watchdog does not watch yet."""
@@ -779,17 +791,25 @@ class VehicleLink:
         def norm(v: int, lo: float, span: float) -> float:
             return 0.0 if v in (0, UINT16_MAX) else max(-1.0, min(1.0, (v - lo) / span))
 
+        switch_on = True
         if present:
             roll = norm(int(msg.chan1_raw), 1500.0, 500.0)
             pitch = norm(int(msg.chan2_raw), 1500.0, 500.0)
             thr_raw = int(msg.chan3_raw)
             throttle = 0.5 if thr_raw in (0, UINT16_MAX) else max(0.0, min(1.0, (thr_raw - 1000.0) / 1000.0))
             yaw = norm(int(msg.chan4_raw), 1500.0, 500.0)
+            ch = self.offboard_switch_channel
+            if ch is not None and 1 <= ch <= min(n, 18):
+                raw = int(getattr(msg, f"chan{ch}_raw"))
+                switch_on = raw not in (0, UINT16_MAX) and raw >= OFFBOARD_SWITCH_ON_PWM
         else:
             roll = pitch = yaw = 0.0
             throttle = 0.5
+        self._offboard_switch_on = switch_on
+        # override: the pilot took the vehicle and has not flipped the offboard switch back yet
+        override = self._pilot_override and not (self.offboard_switch_channel is not None and switch_on)
         self.sinks.rc.publish_threadsafe(
-            RcSample(self.clock(), roll, pitch, yaw, throttle, override=self._pilot_override, present=present)
+            RcSample(self.clock(), roll, pitch, yaw, throttle, override=override, present=present)
         )
 
     def _on_local_position(self, msg: Any) -> None:

@@ -10,7 +10,7 @@ did) and protocols.md C. In short:
   AUTOPILOT_VERSION / HOME_POSITION), REQUEST_AUTOPILOT_CAPABILITIES and SET_MESSAGE_INTERVAL;
   UNSUPPORTED for anything else. Refusals come with PX4's STATUSTEXT.
 - A PX4-commander model (:class:`Px4Commander`, pure, time passed in): OFFBOARD only with a
-  setpoint stream that has been live for :data:`OFFBOARD_SETTLE_S`; arming refused without the
+  setpoint stream that has been live for :data:`OFFBOARD_SETTLE_S` (50 ms); arming refused without the
   mode's requirements (setpoints in OFFBOARD, a position estimate for POSCTL/HOLD, the pilot's
   RC unless ``COM_RC_IN_MODE`` = 4); ``COM_OF_LOSS_T`` offboard loss -> ``COM_OBL_RC_ACT``;
   RC loss -> ``NAV_RCL_ACT`` unless ``COM_RCL_EXCEPT`` bit 2 in offboard; stick override with
@@ -30,9 +30,10 @@ did) and protocols.md C. In short:
   return behaviours run a small PX4-style cascade on the vehicle's own state.
 - With ``flow_url`` the simulated PX4FLOW goes out as OPTICAL_FLOW_RAD and DISTANCE_SENSOR
   (system 81, component 50, like the camera's defaults) on a second link.
-- A scripted RC pilot (``pilot_script``; times are seconds after the vehicle's first arming,
-  which is where the stack's mission clock starts), plus SIGUSR1 = "pilot takes over" and
-  SIGUSR2 = "pilot hands back to OFFBOARD" for tests that drive a vehicle process from outside.
+- A scripted RC pilot (``pilot_script``; times are seconds after the vehicle's first arming plus
+  ``COM_SPOOLUP_TIME``, which is where the stack's mission clock starts), plus SIGUSR1 = "pilot
+  takes over" and SIGUSR2 = "pilot flips the offboard switch back" for tests that drive a
+  vehicle process from outside.
 
 The plant is stepped in real time at the simulator's 1 kHz; the loop here ticks every 1 ms.
 """
@@ -80,7 +81,7 @@ COMPID = 1  # MAV_COMP_ID_AUTOPILOT1: MAVSDK's first_autopilot() needs exactly t
 FLOW_SYSID = 81  # PX4FLOW firmware defaults (protocols.md B.1)
 FLOW_COMPID = 50
 FLOW_SENSOR_ID = 77
-OFFBOARD_SETTLE_S = 0.1  # stream age before OFFBOARD is accepted (PX4's commander check cycle; docs/px4.md)
+OFFBOARD_SETTLE_S = 0.05  # stream age before OFFBOARD is accepted: a few of PX4's 10 ms commander cycles
 LAND_DETECT_S = 0.5  # on the ground this long = landed (PX4's land detector takes ~0.3-1 s)
 FLIGHT_SW_VERSION = 0x010F00FF  # "v1.15.0 release", PX4's major<<24 | minor<<16 | patch<<8 | type
 # Manual-mode limits: PX4 v1.15 defaults (mc_pos_control / flight_mode_manager params).
@@ -141,7 +142,7 @@ IDLE, OFFBOARD_B, ALTCTL_B, POSCTL_B, HOLD_B, LAND_B, DESCEND_B, RTL_B, STAB_B =
 
 @dataclass(frozen=True, slots=True)
 class PilotStep:
-    """One scripted pilot action, ``t_s`` seconds after the vehicle's first arming.
+    """One scripted pilot action, ``t_s`` seconds after the vehicle's first arming + spool-up.
 
     ``kind``: ``take_over`` (mode switch to POSCTL, or ALTCTL without a position estimate),
     ``release`` (switch back to OFFBOARD), ``mode`` (switch to ``mode``), ``sticks``,
@@ -709,6 +710,8 @@ class MavlinkVehicle:
     position_estimate : the vehicle has its own local position estimate (EKF2 with flow/vision/
         GPS); False is the paper's setup, where only the companion has one
     rc : the safety pilot's RC link is present at start
+    signing_key : 32-byte MAVLink 2 signing key: sign everything, accept only signed frames (and
+        PX4's unsigned allow-list), as PX4 with signing enabled; None: no signing
     preflight_failure : make one of PX4's health checks fail: arming is refused with this text
         (e.g. ``"Preflight Fail: Accel Sensor 0 missing"``), to test refusal handling
     event_log : JSON-lines file for tests: every received setpoint, command, mode change and
@@ -765,6 +768,7 @@ class MavlinkVehicle:
         self._lock = threading.Lock()
         self._sp: _OffboardSetpoint | None = None
         self._sticks = (0.0, 0.0, 0.0, 0.5)
+        self._offboard_switch = True  # the pilot's offboard switch (RC channel 5): "let the companion fly"
         self._pilot_idx = 0
         self._first_arm_s: float | None = None
         self._home = (0.0, 0.0, 0.0)
@@ -806,9 +810,11 @@ class MavlinkVehicle:
             log.error("%s", exc)
             return 3
         if self.signing_key is not None:
-            # MAVSDK 4.1 never signs (mavsdk-probe.md): accept unsigned input, sign our output.
+            # As PX4 with a signing key (protocols.md D.3): everything out is signed; in, only
+            # correctly signed frames, plus PX4's unsigned allow-list. MAVSDK 4.1 cannot sign, so
+            # only a companion that signs for it (the backend's link thread) can command us.
             self._conn.setup_signing(
-                self.signing_key, sign_outgoing=True, allow_unsigned_callback=lambda *_: True
+                self.signing_key, sign_outgoing=True, allow_unsigned_callback=_px4_unsigned_allowed
             )
         if self._event_log_path:
             self._event_file = open(self._event_log_path, "a", buffering=1 << 16)  # noqa: SIM115
@@ -851,7 +857,9 @@ class MavlinkVehicle:
         cmd = self.cmd
         cmd.update(t, on_ground=bool(truth.on_ground), sticks=self._sticks)
         if cmd.armed and self._first_arm_s is None:
-            self._first_arm_s = t
+            # the pilot's clock: mission time 0 is when the backend's arm() returns, which is
+            # when PX4's spool-up after the first arming ends (docs/px4.md)
+            self._first_arm_s = t + cmd.p["COM_SPOOLUP_TIME"]
         self._drain_events(t)
         self._fly(t, dt, truth)
         self.sim.advance_to(t)
@@ -950,6 +958,8 @@ class MavlinkVehicle:
     def _pilot_mode(self, t: float, mode: Px4Mode) -> None:
         if not self.cmd.rc_present:
             return  # a pilot without a link cannot switch anything
+        # the switch moves whatever PX4 then makes of it (RC_MAP_OFFB_SW on channel 5)
+        self._offboard_switch = mode is Px4Mode.OFFBOARD
         out = self.cmd.request_mode(t, mode, source="rc")
         if out.result != MAV_RESULT_ACCEPTED:
             self._statustext(out.text)
@@ -1348,7 +1358,7 @@ class MavlinkVehicle:
             self._send(mavlink2.MAVLink_rc_channels_message(boot_ms, 0, *([0] * 18), 0))
             return
         r, p, y, thr = self._sticks
-        offb = self.cmd.mode is Px4Mode.OFFBOARD
+        offb = self._offboard_switch
         ch = (
             [
                 int(1500 + 500 * r),
@@ -1446,6 +1456,13 @@ class MavlinkVehicle:
         f.write(json.dumps(rec) + "\n")
         if kind != "setpoint":
             f.flush()
+
+
+UNSIGNED_ALLOWED_IDS = frozenset({0, 109, 246, 247})  # HEARTBEAT, RADIO_STATUS, ADSB_VEHICLE, COLLISION
+
+
+def _px4_unsigned_allowed(_mav: Any, msg_id: int) -> bool:
+    return msg_id in UNSIGNED_ALLOWED_IDS
 
 
 def _iparam(v: float, default: int = 0) -> int:

@@ -48,7 +48,7 @@ class VehicleProc:
         return f"udpin://127.0.0.1:{self.port}"
 
     def events(self, kind: str | None = None) -> list[dict[str, Any]]:
-        out = []
+        out: list[dict[str, Any]] = []
         if not self.log_path.exists():
             return out
         for line in self.log_path.read_text().splitlines():
@@ -66,6 +66,10 @@ class VehicleProc:
     def take_over(self) -> None:
         """The RC pilot flips the mode switch (SIGUSR1)."""
         self.proc.send_signal(signal.SIGUSR1)
+
+    def hand_back(self) -> None:
+        """The RC pilot flips the offboard switch back on (SIGUSR2)."""
+        self.proc.send_signal(signal.SIGUSR2)
 
     def kill(self) -> None:
         """The vehicle process dies on the spot: no goodbye on the link."""
@@ -91,21 +95,33 @@ def spawn_vehicle(
     flow: bool = False,
     pilot: Sequence[str] = (),
     seed: int = 0,
+    signing_key: bytes | None = None,
 ) -> VehicleProc:
     port = free_udp_port()
     flow_port = free_udp_port() if flow else None
     log_path = tmp_path / f"vehicle-{port}.jsonl"
     err_path = tmp_path / f"vehicle-{port}.stderr"
-    cmd = [sys.executable, "-m", "sim_backend.mavlink_vehicle", "--mavlink", f"udpout:127.0.0.1:{port}",
-           "--event-log", str(log_path), "--seed", str(seed)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "sim_backend.mavlink_vehicle",
+        "--mavlink",
+        f"udpout:127.0.0.1:{port}",
+        "--event-log",
+        str(log_path),
+        "--seed",
+        str(seed),
+    ]
     if flow_port is not None:
         cmd += ["--flow", f"udpout:127.0.0.1:{flow_port}"]
-    for k, v in (params or {}).items():
-        cmd += ["--param", f"{k}={v}"]
+    for name, value in (params or {}).items():
+        cmd += ["--param", f"{name}={value}"]
     for p in pilot:
         cmd += ["--pilot", p]
     if position_estimate:
         cmd.append("--position-estimate")
+    if signing_key is not None:
+        cmd += ["--signing-key", signing_key.hex()]
     if not rc:
         cmd.append("--no-rc")
     env = {**os.environ, "MAVLINK20": "1", "PYTHONPATH": str(REPO)}
@@ -161,7 +177,9 @@ class SonarHeight:
         self.conn.close()
 
 
-def vehicle_position(backend: Px4Backend) -> Callable[[], tuple[float, float, float, float, float, float] | None]:
+def vehicle_position(
+    backend: Px4Backend,
+) -> Callable[[], tuple[float, float, float, float, float, float] | None]:
     """Position from PX4's own estimate (LOCAL_POSITION_NED through ``backend.local_position``)."""
 
     def read() -> tuple[float, float, float, float, float, float] | None:
@@ -211,8 +229,14 @@ class HoverController:
         return AttitudeThrustCommand(now_s, roll, pitch, 0.0, max(0.0, thrust))
 
 
-async def fly(backend: Px4Backend, ctrl: HoverController, seconds: float,
-              z_ref: Callable[[float], float], *, stop: Callable[[], bool] | None = None) -> None:
+async def fly(
+    backend: Px4Backend,
+    ctrl: HoverController,
+    seconds: float,
+    z_ref: Callable[[float], float],
+    *,
+    stop: Callable[[], bool] | None = None,
+) -> None:
     """Stream setpoints at :data:`LOOP_HZ` for ``seconds`` (``z_ref`` of time since start)."""
     t0 = time.monotonic()
     period = 1.0 / LOOP_HZ

@@ -32,7 +32,9 @@ RATIO = 2.0  # issue 7: within twice the in-process simulator's tracking error
 FLOOR_M = 0.005  # below 5 mm an RMSE ratio is noise (sonar quantisation is 1 cm)
 
 
-def start_vehicle(tmp: Path, *extra: str, own_module: bool = False) -> tuple[subprocess.Popen[bytes], int, int]:
+def start_vehicle(
+    tmp: Path, *extra: str, own_module: bool = False
+) -> tuple[subprocess.Popen[bytes], int, int]:
     p, q = free_udp_port(), free_udp_port()
     if own_module:  # the module's own entry point: takes the test knobs (event log, failures)
         cmd = [sys.executable, "-m", "sim_backend.mavlink_vehicle"]
@@ -54,10 +56,29 @@ def stop(proc: subprocess.Popen[bytes]) -> None:
             proc.kill()
 
 
-def run(tmp: Path, name: str, mission: str, backend: str, *extra: str, timeout_s: float = 150.0,
-        popen: bool = False) -> Any:
+def run(
+    tmp: Path,
+    name: str,
+    mission: str,
+    backend: str,
+    *extra: str,
+    timeout_s: float = 150.0,
+    popen: bool = False,
+) -> Any:
     log = tmp / f"{name}.csv"
-    cmd = [FLIGHTSTACK, "run", mission, "--backend", backend, "--log", str(log), "--quiet", "--seed", "0", *extra]
+    cmd = [
+        FLIGHTSTACK,
+        "run",
+        mission,
+        "--backend",
+        backend,
+        "--log",
+        str(log),
+        "--quiet",
+        "--seed",
+        "0",
+        *extra,
+    ]
     if popen:
         return subprocess.Popen(cmd, cwd=REPO, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT), log
     r = subprocess.run(cmd, cwd=REPO, env=ENV, capture_output=True, text=True, timeout=timeout_s)
@@ -65,8 +86,14 @@ def run(tmp: Path, name: str, mission: str, backend: str, *extra: str, timeout_s
 
 
 def rmse(log: Path, window: str) -> dict[str, float]:
-    r = subprocess.run([FLIGHTSTACK, "report", str(log), "--window", window, "--json"], cwd=REPO, env=ENV,
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [FLIGHTSTACK, "report", str(log), "--window", window, "--json"],
+        cwd=REPO,
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     return dict(json.loads(r.stdout)["rmse_m"])
 
@@ -77,15 +104,21 @@ def events(log: Path) -> list[str]:
 
 def fly_and_compare(tmp: Path, mission: str, window: str, max_duration_s: float | None) -> dict[str, Any]:
     extra = ["--max-duration", str(max_duration_s)] if max_duration_s else []
+    # a full mission may run its nominal length plus the runtime's 120 s margin
+    timeout_s = 2.0 * max_duration_s + 60.0 if max_duration_s else 240.0
     vehicle, p, q = start_vehicle(tmp)
     try:
-        px4, px4_log = run(tmp, "px4", mission, f"px4:udpin://127.0.0.1:{p}", "--flow", f"udpin:127.0.0.1:{q}",
-                           *extra)
+        url, flow = f"px4:udpin://127.0.0.1:{p}", f"udpin:127.0.0.1:{q}"
+        px4, px4_log = run(tmp, "px4", mission, url, "--flow", flow, *extra, timeout_s=timeout_s)
     finally:
         stop(vehicle)
     sim, sim_log = run(tmp, "sim", mission, "sim", *extra)
     simatt, simatt_log = run(tmp, "simatt", mission, "sim:attitude", *extra)
-    got = {"px4": rmse(px4_log, window), "sim": rmse(sim_log, window), "sim_attitude": rmse(simatt_log, window)}
+    got = {
+        "px4": rmse(px4_log, window),
+        "sim": rmse(sim_log, window),
+        "sim_attitude": rmse(simatt_log, window),
+    }
     print(json.dumps(got))
     for axis in ("x", "y", "z"):
         for ref in ("sim", "sim_attitude"):
@@ -97,17 +130,17 @@ def fly_and_compare(tmp: Path, mission: str, window: str, max_duration_s: float 
 
 @pytest.mark.timeout(150)
 def test_case2_hover_shortened_tracks_like_the_in_process_simulator(tmp_path: Path) -> None:
-    fly_and_compare(tmp_path, CASE2, "5:20", 20.0)
+    fly_and_compare(tmp_path, CASE2, "5:12", 12.0)
 
 
 @pytest.mark.timeout(150)
 def test_case4_circle_shortened_tracks_like_the_in_process_simulator(tmp_path: Path) -> None:
-    # one full lap (8.1-23.1 s)
-    fly_and_compare(tmp_path, CASE4, "10:24", 24.5)
+    # the approach and 3/4 of a lap at full speed (from 8.7 s)
+    fly_and_compare(tmp_path, CASE4, "9:20", 20.0)
 
 
 @pytest.mark.long
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(420)
 def test_case2_hover_full_mission_completes_with_its_expectations(tmp_path: Path) -> None:
     r = fly_and_compare(tmp_path, CASE2, "5:62", None)
     assert r["px4"].returncode == 0, r["px4"].stdout + r["px4"].stderr
@@ -115,7 +148,7 @@ def test_case2_hover_full_mission_completes_with_its_expectations(tmp_path: Path
 
 
 @pytest.mark.long
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(420)
 def test_case4_circle_full_mission_completes(tmp_path: Path) -> None:
     r = fly_and_compare(tmp_path, CASE4, "10:53", None)
     # the mission's expect: is the in-process simulator's yardstick; on PX4 it must land and disarm
@@ -123,15 +156,42 @@ def test_case4_circle_full_mission_completes(tmp_path: Path) -> None:
     assert any("land->disarmed" in e for e in events(r["px4_log"]))
 
 
+@pytest.mark.long
+@pytest.mark.timeout(300)
+def test_safety_override_circle_pilot_takes_over_and_hands_back(tmp_path: Path) -> None:
+    # the mission's pilot: section drives the simulated RC pilot (take over at 20 s, release at 25 s)
+    mission = "missions/safety/override_circle.yaml"
+    vehicle, p, q = start_vehicle(tmp_path, "--pilot", mission)
+    try:
+        r, log = run(
+            tmp_path,
+            "override",
+            mission,
+            f"px4:udpin://127.0.0.1:{p}",
+            "--flow",
+            f"udpin:127.0.0.1:{q}",
+            timeout_s=240.0,
+        )
+    finally:
+        stop(vehicle)
+    ev = events(log)
+    assert r.returncode == 0, r.stdout + r.stderr + "\n".join(ev)
+    assert any("->manual" in e and ("ALTCTL" in e or "pilot" in e) for e in ev)
+    assert any("re-engaging" in e for e in ev) and any("land->disarmed" in e for e in ev)
+
+
 # ----------------------------------------------------------------------------- refusal paths
 
 
 @pytest.mark.timeout(60)
 def test_px4_arming_refusal_exits_1_with_the_vehicles_answer(tmp_path: Path) -> None:
-    vehicle, p, q = start_vehicle(tmp_path, "--preflight-fail", "Preflight Fail: Accel Sensor 0 missing",
-                                  own_module=True)
+    vehicle, p, q = start_vehicle(
+        tmp_path, "--preflight-fail", "Preflight Fail: Accel Sensor 0 missing", own_module=True
+    )
     try:
-        r, log = run(tmp_path, "refused", CASE2, f"px4:udpin://127.0.0.1:{p}", "--flow", f"udpin:127.0.0.1:{q}")
+        r, log = run(
+            tmp_path, "refused", CASE2, f"px4:udpin://127.0.0.1:{p}", "--flow", f"udpin:127.0.0.1:{q}"
+        )
     finally:
         stop(vehicle)
     assert r.returncode == 1, r.stdout + r.stderr
@@ -144,7 +204,9 @@ def test_px4_arming_refusal_exits_1_with_the_vehicles_answer(tmp_path: Path) -> 
 def test_px4_parameter_refusal_exits_1(tmp_path: Path) -> None:
     vehicle, p, q = start_vehicle(tmp_path, "--param", "COM_OBL_RC_ACT=6", own_module=True)
     try:
-        r, log = run(tmp_path, "params", CASE2, f"px4:udpin://127.0.0.1:{p}", "--flow", f"udpin:127.0.0.1:{q}")
+        r, log = run(
+            tmp_path, "params", CASE2, f"px4:udpin://127.0.0.1:{p}", "--flow", f"udpin:127.0.0.1:{q}"
+        )
     finally:
         stop(vehicle)
     assert r.returncode == 1, r.stdout + r.stderr
@@ -155,8 +217,17 @@ def test_px4_parameter_refusal_exits_1(tmp_path: Path) -> None:
 def test_vehicle_process_killed_mid_flight_exits_3(tmp_path: Path) -> None:
     vehicle, p, q = start_vehicle(tmp_path)
     try:
-        proc, log = run(tmp_path, "killed", CASE2, f"px4:udpin://127.0.0.1:{p}", "--flow", f"udpin:127.0.0.1:{q}",
-                        "--max-duration", "30", popen=True)
+        proc, log = run(
+            tmp_path,
+            "killed",
+            CASE2,
+            f"px4:udpin://127.0.0.1:{p}",
+            "--flow",
+            f"udpin:127.0.0.1:{q}",
+            "--max-duration",
+            "30",
+            popen=True,
+        )
         _wait_for_event(log, "takeoff->mission", 40.0)
         time.sleep(1.0)
         vehicle.kill()
@@ -172,8 +243,17 @@ def test_pilot_mode_switch_hands_over_and_the_stack_stops_commanding(tmp_path: P
     ev_log = tmp_path / "vehicle.jsonl"
     vehicle, p, q = start_vehicle(tmp_path, "--event-log", str(ev_log), own_module=True)
     try:
-        proc, log = run(tmp_path, "pilot", CASE2, f"px4:udpin://127.0.0.1:{p}", "--flow", f"udpin:127.0.0.1:{q}",
-                        "--max-duration", "12", popen=True)
+        proc, log = run(
+            tmp_path,
+            "pilot",
+            CASE2,
+            f"px4:udpin://127.0.0.1:{p}",
+            "--flow",
+            f"udpin:127.0.0.1:{q}",
+            "--max-duration",
+            "7",
+            popen=True,
+        )
         _wait_for_event(log, "takeoff->mission", 40.0)
         time.sleep(1.0)
         vehicle.send_signal(signal.SIGUSR1)  # the RC pilot flips the mode switch

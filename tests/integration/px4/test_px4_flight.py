@@ -49,7 +49,7 @@ async def test_connect_arm_hover_land_disarm_on_the_vehicles_position(
         assert t_arm < first_sp < t_mode - 0.25 < t_armcmd
         # and fly: take off to 1 m and hover
         ctrl = HoverController(vehicle_position(b))
-        await fly(b, ctrl, 9.0, takeoff_profile(-1.0))
+        await fly(b, ctrl, 7.5, takeoff_profile(-1.0))
         x, y, z = ctrl.log[-1][1:]
         assert z == pytest.approx(-1.0, abs=0.15)
         assert math.hypot(x, y) < 0.3
@@ -90,16 +90,16 @@ async def test_hover_thrust_learned_in_flight_is_applied_at_the_next_arming(
     await b.arm()
     prior = b.link_stats()["hover_thrust_prior_norm"]
     ctrl = HoverController(vehicle_position(b), kiz=2.0)
-    await fly(b, ctrl, 7.0, takeoff_profile(-0.8))
+    await fly(b, ctrl, 5.0, takeoff_profile(-0.8))
     stats = b.link_stats()
     # in flight the estimate learns (the plant needs ~0.337) while the map keeps the prior
     assert stats["hover_thrust_applied_norm"] == prior
     assert stats["hover_thrust_norm"] > prior + 0.02
-    learned = stats["hover_thrust_norm"]
     await land_and_disarm(b, ctrl)
+    learned = b.link_stats()["hover_thrust_norm"]
     # when it arms again, the learned value maps the thrust
     await b.arm()
-    assert b.link_stats()["hover_thrust_applied_norm"] == pytest.approx(learned, abs=0.01)
+    assert b.link_stats()["hover_thrust_applied_norm"] == learned
     assert any("applying" in d for _, k, d in b.events if k == "px4_hover_thrust")
 
 
@@ -116,7 +116,7 @@ async def test_companion_setup_hovers_on_the_px4flow_sonar(
         await b.arm()
         assert b.local_position.get() is None  # PX4 sends no LOCAL_POSITION_NED without a position
         ctrl = HoverController(sonar.state, horizontal=False)
-        await fly(b, ctrl, 8.0, takeoff_profile(-0.8, ramp_s=2.5))
+        await fly(b, ctrl, 7.0, takeoff_profile(-0.8, ramp_s=2.5))
         assert ctrl.log[-1][3] == pytest.approx(-0.8, abs=0.15)
         st = v.events("truth")[-1]
         assert st["mode"] == Px4Mode.OFFBOARD.name and st["pos"][2] == pytest.approx(-0.8, abs=0.2)

@@ -66,7 +66,11 @@ async def test_offboard_refused_without_a_live_setpoint_stream(
         await b.arm()
     assert ei.value.command == "offboard" and ei.value.result == "TEMPORARILY_REJECTED"
     assert "no offboard signal" in ei.value.detail
+    t_refused = time.monotonic()
     assert not [e for e in v.events("command") if e["command"] == 400]  # it never tried to arm
+    # and it stopped streaming: nothing reaches the vehicle after the refusal
+    await asyncio.sleep(0.3)
+    assert setpoints_after(v, t_refused + STOP_COMMANDING_S) == []
 
 
 async def test_parameters_that_would_drop_the_vehicle_refuse_arming(
@@ -166,33 +170,37 @@ async def test_pilot_mode_switch_hands_over_and_the_stack_stops_commanding(
             await b.resume_control()
         await b.release_control()
         assert v.events("truth")[-1]["mode"] == "POSCTL"
+        # when the pilot flips the offboard switch back, override clears and the stack may resume
+        v.hand_back()
+
+        def switch_back() -> bool:
+            rc = b.rc.get()
+            return rc is not None and not rc.override
+
+        await wait_for(switch_back, 2.0)
+        await b.resume_control()
+        link = b.link.get()
+        assert link is not None and link.autonomy_accepted and link.vehicle_mode == "OFFBOARD"
+        await fly(b, ctrl, 0.5, lambda t: -0.8)
     finally:
         run.cancel()
 
 
-async def test_disarm_in_the_air_is_refused_with_px4s_answer(
-    vehicles: Callable[..., VehicleProc], backends: Callable[..., Px4Backend]
-) -> None:
-    v = vehicles(position_estimate=True)
-    b = backends(v, position_source="vehicle")
-    await b.connect()
-    ctrl = await hover(b)
-    with pytest.raises(CommandRejected) as ei:
-        await b.disarm()
-    assert ei.value.command == "disarm" and ei.value.result == "TEMPORARILY_REJECTED"
-    assert "not landed" in ei.value.detail
-    link = b.link.get()
-    assert link is not None and link.armed and link.autonomy_accepted  # still flying our setpoints
-    await fly(b, ctrl, 0.2, lambda t: -0.8)
-
-
-async def test_release_control_goes_to_hold_with_a_vehicle_position(
+async def test_disarm_refused_in_the_air_then_release_control_goes_to_hold(
     vehicles: Callable[..., VehicleProc], backends: Callable[..., Px4Backend]
 ) -> None:
     v = vehicles(position_estimate=True)
     b = backends(v, position_source="vehicle")
     await b.connect()
     await hover(b)
+    # PX4 refuses to disarm in the air, with its own answer and text
+    with pytest.raises(CommandRejected) as ei:
+        await b.disarm()
+    assert ei.value.command == "disarm" and ei.value.result == "TEMPORARILY_REJECTED"
+    assert "not landed" in ei.value.detail
+    link = b.link.get()
+    assert link is not None and link.armed and link.autonomy_accepted  # still flying our setpoints
+    # release: HOLD, as the vehicle has a position estimate
     t0 = time.monotonic()
     await b.release_control()
     assert time.monotonic() - t0 < 0.3

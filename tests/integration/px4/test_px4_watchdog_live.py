@@ -55,8 +55,13 @@ async def test_blocked_event_loop_takes_the_vehicle_out_of_offboard_in_time(
     time.sleep(1.5)  # noqa: ASYNC251 - the point of the test
     # then the vehicle switched to ALTCTL (companion source: PX4 has no position) in time
     t_mode = first_mode_change_after(v, t_last_setpoint, "ALTCTL")
+    print(
+        f"blocked loop: vehicle left OFFBOARD {(t_mode - t_last_setpoint) * 1e3:.0f} ms after the last setpoint"
+    )
     assert t_mode - t_last_setpoint <= WATCHDOG_S + COMMAND_MARGIN_S
-    assert t_mode - t_last_setpoint >= WATCHDOG_S - 1.0 / LOOP_HZ - 0.01  # the last call came up to 1 tick earlier
+    assert (
+        t_mode - t_last_setpoint >= WATCHDOG_S - 1.0 / LOOP_HZ - 0.01
+    )  # the last call came up to 1 tick earlier
     # MAVSDK kept re-sending the last setpoint at 20 Hz meanwhile (why PX4's COM_OF_LOSS_T never
     # fires on a stalled loop), and none reached the vehicle after the switch
     resent = [e for e in v.events("setpoint") if t_last_setpoint < e["mono_s"] < t_mode]
@@ -88,6 +93,9 @@ async def test_cpu_bound_stall_trips_it_too_and_hold_is_used_with_a_vehicle_posi
         x += 1
     assert x > 0
     t_mode = first_mode_change_after(v, t_last_setpoint, "HOLD")
+    print(
+        f"CPU-bound loop: vehicle left OFFBOARD {(t_mode - t_last_setpoint) * 1e3:.0f} ms after the last setpoint"
+    )
     assert t_mode - t_last_setpoint <= WATCHDOG_S + COMMAND_MARGIN_S
     await asyncio.sleep(0.5)
     assert v.events("truth")[-1]["mode"] == "HOLD"
@@ -109,6 +117,9 @@ async def test_stale_setpoints_trip_it_while_the_loop_keeps_sending(
         await b.send_attitude(frozen)
         await asyncio.sleep(0.02)
     t_mode = first_mode_change_after(v, t_frozen, "HOLD")
+    print(
+        f"stale setpoints: vehicle left OFFBOARD {(t_mode - t_frozen) * 1e3:.0f} ms after the frozen setpoint"
+    )
     assert t_mode - t_frozen <= WATCHDOG_S + COMMAND_MARGIN_S
     link = b.link.get()
     assert link is not None and link.detail.startswith("watchdog: setpoints stale")
@@ -131,7 +142,7 @@ async def test_without_rc_or_position_the_watchdog_lands_as_px4_descends(
         assert v.events("truth")[-1]["pos"][2] < -0.5
         # when the loop dies for good
         t_last = time.monotonic()
-        time.sleep(5.0)  # noqa: ASYNC251
+        time.sleep(4.5)  # noqa: ASYNC251
         # then ALTCTL was refused (no pilot) and LAND taken, which PX4 flies as a level descent
         cmds = [e for e in v.events("command") if e["command"] == 176 and e["mono_s"] > t_last]
         assert cmds[0]["p2"] == 2.0 and cmds[0]["result"] == 1  # ALTCTL: TEMPORARILY_REJECTED
