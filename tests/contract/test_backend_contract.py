@@ -108,7 +108,10 @@ def test_link_stats_report_rates(backend_case: Any) -> None:
     b = backend_case.backend
 
     async def body() -> dict[str, float]:
-        for _ in range(20):
+        # rates are measured over a window (about a second on the hardware backends)
+        loop = asyncio.get_running_loop()
+        t0 = loop.time()
+        while loop.time() - t0 < 2.0:
             await _wait_sample(b.imu)
         return b.link_stats()
 
