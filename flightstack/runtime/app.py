@@ -179,8 +179,10 @@ class Flight:
             (signal.SIGUSR1, lambda: self.operator("OPERATOR_HAND_OVER")),
             (signal.SIGUSR2, self._on_kill_signal),
         ]
-        for sig, handler in handlers:
-            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+        # POSIX event loops only (the stack targets Linux companion computers); a loop run off
+        # the main thread cannot take signal handlers (RuntimeError/ValueError): skip them then
+        for sig, handler in handlers if sys.platform != "win32" else []:
+            with contextlib.suppress(RuntimeError, ValueError):
                 loop.add_signal_handler(sig, handler)
                 installed.append(sig)
         keys = key_reader(loop, self.operator) if self.status else contextlib.nullcontext(False)
