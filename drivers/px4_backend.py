@@ -617,7 +617,7 @@ class Px4Backend:
                     f"vehicle {s.mode_name}, {'armed' if s.armed else 'disarmed'} during spool-up",
                 )
             await self._offboard.set_attitude(idle)
-            await asyncio.sleep(1.0 / PRESTREAM_RATE_HZ)
+            await asyncio.sleep(max(0.0, min(1.0 / PRESTREAM_RATE_HZ, end - time.monotonic())))
 
     async def _mavsdk_call(self, coro: Any) -> Any:
         """Await one blocking MAVSDK call, giving up after ``command_timeout_s``.

@@ -100,6 +100,10 @@ Z_VEL_I = 2.0  # MPC_Z_VEL_I_ACC
 STICK_DEADBAND = 0.1  # MPC_HOLD_DZ
 RTL_ARRIVE_M = 0.3
 TRUTH_LOG_PERIOD_S = 0.1  # test event log only
+# The backend's arm() returns a few ms after the spool-up (heartbeat and polling latency): the
+# pilot's clock starts this much later, so a scripted action never comes before the mission
+# time it names.
+PILOT_CLOCK_LAG_S = 0.03
 HTE_TAU_S = 2.0  # hover-thrust estimate time constant (PX4's HTE converges in a few seconds)
 
 MAV_RESULT_ACCEPTED = mavlink2.MAV_RESULT_ACCEPTED
@@ -859,7 +863,7 @@ class MavlinkVehicle:
         if cmd.armed and self._first_arm_s is None:
             # the pilot's clock: mission time 0 is when the backend's arm() returns, which is
             # when PX4's spool-up after the first arming ends (docs/px4.md)
-            self._first_arm_s = t + cmd.p["COM_SPOOLUP_TIME"]
+            self._first_arm_s = t + cmd.p["COM_SPOOLUP_TIME"] + PILOT_CLOCK_LAG_S
         self._drain_events(t)
         self._fly(t, dt, truth)
         self.sim.advance_to(t)
