@@ -26,7 +26,8 @@ class _Parser(argparse.ArgumentParser):
     """argparse that reports bad arguments in one line with exit code 2 (no usage dump)."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
-        sys.stderr.write(f"flightstack {self.prog.split()[-1]}: error: {message}\n")
+        name = self.prog if self.prog == "flightstack" else f"flightstack {self.prog.split()[-1]}"
+        sys.stderr.write(f"{name}: error: {message}\n")
         raise SystemExit(EXIT_INPUT)
 
 
@@ -117,6 +118,16 @@ def build_parser() -> argparse.ArgumentParser:
     sv.add_argument(
         "--pilot", default=None, metavar="YAML", help="mission file whose pilot: section scripts the RC pilot"
     )
+    sv.add_argument(
+        "--param", action="append", default=[], metavar="NAME=VALUE", help="MAVLink: a PX4 parameter"
+    )
+    sv.add_argument(
+        "--position-estimate", action="store_true", help="MAVLink: the vehicle has its own position"
+    )
+    sv.add_argument("--no-rc", action="store_true", help="MAVLink: no RC transmitter connected")
+    sv.add_argument(
+        "--event-log", default=None, metavar="FILE", help="MAVLink: JSON-lines log of vehicle events"
+    )
 
     b = sub.add_parser("bench", help="benchmarks")
     b.add_argument("--quick", action="store_true")
@@ -193,6 +204,15 @@ def _sim_vehicle(args: argparse.Namespace) -> int:
     if args.mavlink is not None:
         from sim_backend.mavlink_vehicle import run_mavlink_vehicle
 
+        params: dict[str, float] = {}
+        for item in args.param:
+            name, sep, value = item.partition("=")
+            try:
+                params[name.strip()] = float(value)
+            except ValueError:
+                raise ConfigError(f"expected NAME=VALUE with a number, got {item!r}", "--param") from None
+            if not sep or not name.strip():
+                raise ConfigError(f"expected NAME=VALUE, got {item!r}", "--param")
         return run_mavlink_vehicle(
             args.mavlink,
             args.flow,
@@ -201,6 +221,10 @@ def _sim_vehicle(args: argparse.Namespace) -> int:
             sensors=args.sensors,
             duration_s=args.duration,
             pilot_script=pilot,
+            params=params or None,
+            position_estimate=args.position_estimate,
+            rc=not args.no_rc,
+            event_log=args.event_log,
         )
     from sim_backend.asctec_vehicle import run_asctec_vehicle
 
