@@ -8,7 +8,6 @@ ignorant of the others.
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Any
 
 from flightstack.core.disturbances import DisturbanceSet
@@ -244,4 +243,4 @@ def open_flow_source(url: str) -> Any:
     return Px4FlowMavlinkSource(url, clock)
 
 
-__all__ = ["Components", "build_components", "open_backend", "open_flow_source", "sim_config", "math"]
+__all__ = ["Components", "build_components", "open_backend", "open_flow_source", "sim_config"]
