@@ -47,6 +47,7 @@ from drivers.asctec_ll import (
     STICK_MAX_CMD,
     THRUST_MAX_CMD,
     ParserStats,
+    _sat16,
     crc16,
     wrap_pi,
 )
@@ -522,10 +523,6 @@ def encode_device_packet(packet_type: int, payload: bytes) -> bytes:
     return DEVICE_PREAMBLE + bytes((len(payload),)) + body + struct.pack("<H", crc16(body))
 
 
-def _s16(v: float) -> int:
-    return max(-32768, min(32767, round(v)))
-
-
 def pack_imu(
     *,
     timestamp_us: int,
@@ -548,17 +545,17 @@ def pack_imu(
     yaw_enu = round(((-yaw_rad) % (2.0 * math.pi)) * a) % 36000
     return IMU_FMT.pack(
         int(timestamp_us),
-        _s16(acc_x_m_s2 * g),
-        _s16(-acc_y_m_s2 * g),
-        _s16(-acc_z_m_s2 * g),
-        _s16(rate_x_rad_s * w),
-        _s16(-rate_y_rad_s * w),
-        _s16(-rate_z_rad_s * w),
-        _s16(roll_rad * a),
-        _s16(-pitch_rad * a),
+        _sat16(acc_x_m_s2 * g),
+        _sat16(-acc_y_m_s2 * g),
+        _sat16(-acc_z_m_s2 * g),
+        _sat16(rate_x_rad_s * w),
+        _sat16(-rate_y_rad_s * w),
+        _sat16(-rate_z_rad_s * w),
+        _sat16(roll_rad * a),
+        _sat16(-pitch_rad * a),
         yaw_enu,
         max(-(2**31), min(2**31 - 1, round(height_m * 1000.0))),
-        _s16(dheight_m_s * 1000.0),
+        _sat16(dheight_m_s * 1000.0),
     )
 
 
