@@ -136,9 +136,7 @@ class Flight:
         self._thrust_n = 0.0
         self._mode = "disarmed"
         self._phase = ""
-        self._frozen_until_s = -math.inf
         self._att_thread: RealtimeLoopThread | None = None
-        self._has_truth = backend.truth() is not None
         self._log_truth = "x_true_m" in log_writer.columns
         expected = len(REQUIRED_COLUMNS) + (len(TRUTH_COLUMNS) if self._log_truth else 0) + len(EXTRA_COLUMNS)
         if (
@@ -189,9 +187,9 @@ class Flight:
         keys.__enter__()
         try:
             async with asyncio.TaskGroup() as tg:
-                tg.create_task(self._guard(self.backend.run(), "backend"))
+                tg.create_task(self.backend.run())
                 if self.flow_source is not None:
-                    tg.create_task(self._guard(self.flow_source.run(), "flow"))
+                    tg.create_task(self.flow_source.run())
                 tg.create_task(self._estimator_loop())
                 tg.create_task(self._director(tg))
         except* StopFlight:
@@ -230,9 +228,6 @@ class Flight:
             return self.mission_time(self.now())
         except RuntimeError:
             return math.nan
-
-    async def _guard(self, coro: Any, name: str) -> None:
-        await coro
 
     def operator(self, command: str) -> None:
         """Queue an operator command (key or signal) for the next position-loop tick."""
