@@ -4,15 +4,19 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-long bench lint clean
+.PHONY: run test test-long bench lint build clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 
-$(STAMP): $(BIN)/python pyproject.toml
+# The C simulator kernel is compiled by the install; an edit to its source re-runs it (the stack
+# refuses a stale build, see sim_backend/native.py).
+$(STAMP): $(BIN)/python pyproject.toml setup.py sim_backend/_cplant.c
 	$(BIN)/python -m pip install -q -e ".[dev]"
 	touch $(STAMP)
+
+build: $(STAMP)
 
 run: $(STAMP)
 	$(BIN)/flightstack run missions/default.yaml --log runs/default.csv --report runs/default_report
@@ -31,4 +35,4 @@ lint: $(STAMP)
 	$(BIN)/mypy flightstack drivers sim_backend
 
 clean:
-	rm -rf $(VENV) runs build *.egg-info
+	rm -rf $(VENV) runs build *.egg-info sim_backend/_cplant*.so

@@ -64,7 +64,7 @@ def bench_plant(quick: bool) -> dict[str, float] | None:
     from sim_backend.bench import plant_rtf
 
     secs = 5.0 if quick else 60.0
-    plant_rtf(1.0)  # JIT warm-up outside the measurement
+    plant_rtf(1.0)  # warm-up (imports, first allocations) outside the measurement
     return _repeat(lambda: plant_rtf(secs), 2 if quick else 3)
 
 
@@ -276,6 +276,7 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
     att = (rt or {}).get("attitude") or {}
     res.update(
         {
+            "sim_kernel": _sim_kernel(),
             "cascade_tick_us": cas["median"] if cas else None,
             "estimator_update_us": est["median"] if est else None,
             "plant_rtf": plant["median"] if plant else None,
@@ -304,6 +305,16 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
         }
     )
     return res
+
+
+def _sim_kernel() -> str | None:
+    """Which simulator kernel the measurements ran on (``c`` or ``python``)."""
+    try:
+        from sim_backend.native import resolve
+
+        return resolve()[0]
+    except Exception:  # reported as unknown; the parts that need it report their own error
+        return None
 
 
 def _machine() -> dict[str, Any]:
@@ -358,10 +369,23 @@ def render_table(r: dict[str, Any]) -> str:
         ("RT attitude 500 Hz p99 period error", _fmt(r["rt_attitude_p99_ms"], " ms"), "< 1 ms", ""),
         ("RT attitude missed deadlines", _fmt(r["rt_missed_pct"], " %"), "< 1 %", ""),
         ("peak RSS, 10-min flight", _fmt(r["peak_rss_mb"], " MB"), "< 150 MB", ""),
+        (
+            "  RSS growth in flight (10 s -> end)",
+            _fmt((d["memory"] or {}).get("in_flight_growth_mb"), " MB"),
+            "~0",
+            "",
+        ),
+        (
+            "  peak growth, short -> long flight",
+            _fmt((d["memory"] or {}).get("peak_growth_mb"), " MB"),
+            "",
+            "post-flight report holds the log's summary columns",
+        ),
         ("log bytes per flight minute", _fmt(r["log_bytes_per_min"]), "", ""),
     ]
     w = max(len(a) for a, *_ in rows)
-    out = [f"{'figure':<{w}}  {'value':>12}  {'target':>9}  spread"]
+    out = [f"simulator kernel: {r.get('sim_kernel') or 'unknown'}"]
+    out.append(f"{'figure':<{w}}  {'value':>12}  {'target':>9}  spread")
     for a, b, c, s in rows:
         out.append(f"{a:<{w}}  {b:>12}  {c:>9}  {s}")
     rt = d.get("realtime") or {}

@@ -401,9 +401,6 @@ class AsctecVehicle:
         self.script = deque(normalize_pilot_script(pilot_script))
         self.config = config if config is not None else default_sim_config(vehicle, sensors)
         self.sim = Simulation(self.config, np.random.default_rng(seed))
-        # compile/load the plant kernel now, before the port exists: a first step that JIT-compiles
-        # inside the serving loop would look like a dead vehicle to the backend's connect
-        Simulation(self.config, np.random.default_rng(seed)).advance_to(0.002)
         self.stick = stick if stick is not None else ll.StickScaling()
         self.report_path = report_path
         self.toggle_hold_s = toggle_hold_s

@@ -2,7 +2,7 @@
 
 ``plant_rtf`` hovers the default Hummingbird (default sensors, mismatch and battery: every
 sensor on) for ``seconds`` of sim time and returns simulated seconds per wall-clock second.
-The JIT warm-up (compile or cache load) is excluded. Issue 2 target: >= 50 on one core.
+A short warm-up run (imports, first allocations) is excluded. Issue 2 target: >= 50 on one core.
 
 Run: ``python -m sim_backend.bench [seconds]``.
 """

@@ -1,4 +1,7 @@
-"""Rigid-body quadrotor dynamics (numba kernels): NED world, FRD body, quaternion attitude.
+"""Rigid-body quadrotor dynamics: NED world, FRD body, quaternion attitude.
+
+This is the reference implementation (pure Python) of the plant; flights run its C port in
+:mod:`sim_backend._cplant`, held equal to it by ``tests/unit/sim/test_sim_native.py``.
 
 State ``x`` (see :mod:`sim_backend.layout`): position and velocity NED, ``q_ned_frd`` (Hamilton,
 scalar first), body rates FRD, rotor speeds 1..4. Paper layout: rotor 1 front (+x), 2 right (+y),
@@ -40,7 +43,6 @@ import math
 
 import numpy as np
 
-from sim_backend._jit import jit
 from sim_backend.layout import (
     NX,
     P_ARM,
@@ -90,7 +92,6 @@ _OCV_SOC = np.array([p[0] for p in LIPO_OCV_TABLE])
 _OCV_V = np.array([p[1] for p in LIPO_OCV_TABLE])
 
 
-@jit
 def quat_to_dcm(
     qw: float, qx: float, qy: float, qz: float
 ) -> tuple[float, float, float, float, float, float, float, float, float]:
@@ -109,7 +110,6 @@ def quat_to_dcm(
     )
 
 
-@jit
 def quat_to_euler(qw: float, qx: float, qy: float, qz: float) -> tuple[float, float, float]:
     """ZYX Euler angles (roll, pitch, yaw) of ``q_ned_frd``, rad."""
     roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
@@ -120,7 +120,6 @@ def quat_to_euler(qw: float, qx: float, qy: float, qz: float) -> tuple[float, fl
     return roll, pitch, yaw
 
 
-@jit
 def euler_to_quat(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
     """``q_ned_frd`` of ZYX Euler angles."""
     cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
@@ -134,12 +133,10 @@ def euler_to_quat(roll: float, pitch: float, yaw: float) -> tuple[float, float, 
     )
 
 
-@jit
 def wrap_pi(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@jit
 def derivatives(
     x: np.ndarray,
     xdot: np.ndarray,
@@ -230,7 +227,6 @@ def derivatives(
     return thrust
 
 
-@jit
 def rk4_step(
     x: np.ndarray,
     work: np.ndarray,
@@ -273,7 +269,6 @@ def rk4_step(
     return kf * (x[X_ROTOR] ** 2 + x[X_ROTOR + 1] ** 2 + x[X_ROTOR + 2] ** 2 + x[X_ROTOR + 3] ** 2)
 
 
-@jit
 def lipo_ocv_cell_v(soc: float) -> float:
     """Open-circuit voltage of one LiPo cell at state of charge ``soc`` (0..1), V."""
     if soc <= _OCV_SOC[0]:
@@ -286,7 +281,6 @@ def lipo_ocv_cell_v(soc: float) -> float:
     return _OCV_V[n - 1]
 
 
-@jit
 def battery_update(
     P: np.ndarray, used_ah: float, w_sum3: float, armed: bool, dt: float
 ) -> tuple[float, float, float]:

@@ -1,5 +1,8 @@
 """The simulator's inner loop: ``run_steps`` advances plant, firmware and sensors by N fixed steps
-in one compiled call (numba), so a 1 kHz plant with all sensors runs far faster than real time.
+in one call. This file is the readable reference (pure Python, slow); flights run its
+line-by-line C port, :mod:`sim_backend._cplant`, chosen by :mod:`sim_backend.native`, so a 1 kHz
+plant with all sensors runs far faster than real time. Change the two together: the equivalence
+test (``tests/unit/sim/test_sim_native.py``) compares them on every code path.
 
 Per plant step k (time t_k = k dt -> t_{k+1}):
 1. payload change and the firmware tick (attitude mode, on the firmware's schedule, reading the
@@ -23,7 +26,6 @@ import math
 
 import numpy as np
 
-from sim_backend._jit import jit
 from sim_backend.dynamics import (
     battery_update,
     derivatives,
@@ -92,13 +94,11 @@ from sim_backend.vehicle_fc import fc_update
 _SCHED_EPS = 1e-9  # keeps floor(k r) exact when k r is an integer up to rounding
 
 
-@jit
 def due(k: int, samples_per_step: float) -> bool:
     """A sensor of ``samples_per_step`` samples at the end of step k-1 -> k (k >= 1)."""
     return math.floor(k * samples_per_step + _SCHED_EPS) > math.floor((k - 1) * samples_per_step + _SCHED_EPS)
 
 
-@jit
 def force_disturbance(D: np.ndarray, t_s: float) -> tuple[float, float, float]:
     """Sum of the force disturbances (NED, N) at disturbance time ``t_s``."""
     fn = 0.0
@@ -122,7 +122,6 @@ def force_disturbance(D: np.ndarray, t_s: float) -> tuple[float, float, float]:
     return fn, fe, fd
 
 
-@jit
 def specific_force_frd(
     S: np.ndarray,
     I: np.ndarray,
@@ -154,7 +153,6 @@ def specific_force_frd(
     )
 
 
-@jit
 def run_steps(
     n_steps: int,
     S: np.ndarray,

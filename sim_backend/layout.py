@@ -1,9 +1,10 @@
-"""Index layout of the flat arrays the numba kernels share with :class:`sim_backend.sim.Simulation`.
+"""Index layout of the flat arrays the plant kernels share with :class:`sim_backend.sim.Simulation`.
 
-The kernel keeps the whole simulator state in three arrays so one compiled call can run
+The kernel keeps the whole simulator state in three arrays so one call can run
 thousands of plant steps: ``S`` (float64 state), ``I`` (int64 state and counters) and ``P``
-(float64 parameters, constant during a flight). Module-level ints are compile-time constants
-for numba. Output rows (``OUT``) are one sample each: ``[kind, t_s, values...]``.
+(float64 parameters, constant during a flight). The C port in ``_cplant.c`` repeats these
+constants as ``#define``; :mod:`sim_backend.native` refuses a build whose constants differ.
+Output rows (``OUT``) are one sample each: ``[kind, t_s, values...]``.
 """
 
 from __future__ import annotations

@@ -1,5 +1,6 @@
 """Simulated sensors: IMU (AHRS attitude, gyro, accelerometer), PX4FLOW (flow + its gyro), sonar,
-battery monitor. numba kernels called by :mod:`sim_backend.kernel` once per plant step, plus the
+battery monitor. Reference kernels called by :mod:`sim_backend.kernel` once per plant step (flights
+run their C port, :mod:`sim_backend._cplant`), plus the
 pure-Python formulas they share with tests.
 
 Every sample is stamped with the time it was *taken* (the plant step it was sampled at); the
@@ -29,7 +30,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightstack.core.types import BatterySample, FlowSample, ImuSample, RangeSample
-from sim_backend._jit import jit
 from sim_backend.config import SensorProfile
 from sim_backend.dynamics import wrap_pi
 from sim_backend.layout import (
@@ -101,7 +101,6 @@ class SensorBatch:
 # ----------------------------------------------------------------------------- shared formulas
 
 
-@jit
 def flow_match_probability(
     texture: float, lighting: float, rate_rms_rad_s: float, rate_scale_rad_s: float
 ) -> float:
@@ -110,7 +109,6 @@ def flow_match_probability(
     return min(1.0, max(0.0, texture * lighting / (1.0 + a * a)))
 
 
-@jit
 def flow_quality_from_blocks(n_matched: int) -> int:
     """Firmware quality: 0 when 10 or fewer of 25 blocks match, else ``n * 255 / 25``."""
     if n_matched < FLOW_MIN_MATCHED_BLOCKS:
@@ -118,7 +116,6 @@ def flow_quality_from_blocks(n_matched: int) -> int:
     return (min(n_matched, FLOW_BLOCKS) * 255) // FLOW_BLOCKS
 
 
-@jit
 def flow_noise_sigma(
     base_rad_s: float, height_gain_per_m: float, quality_gain: float, distance_m: float, quality: int
 ) -> float:
@@ -144,7 +141,6 @@ def flow_noise_sigma_rad_s(profile: SensorProfile, distance_m: float, quality: i
 # ----------------------------------------------------------------------------- noise stream
 
 
-@jit
 def next_normal(NRM: np.ndarray, I: np.ndarray) -> float:
     """Next standard normal from the pre-drawn buffer (the caller keeps it long enough)."""
     k = I[I_NRM]
@@ -155,7 +151,6 @@ def next_normal(NRM: np.ndarray, I: np.ndarray) -> float:
     return NRM[k]
 
 
-@jit
 def next_uniform(NRM: np.ndarray, I: np.ndarray) -> float:
     """Uniform(0, 1) from the same stream (probability integral transform of a normal)."""
     return 0.5 * math.erfc(-next_normal(NRM, I) * SQRT1_2)
@@ -164,7 +159,6 @@ def next_uniform(NRM: np.ndarray, I: np.ndarray) -> float:
 # ----------------------------------------------------------------------------- kernels
 
 
-@jit
 def imu_sample(
     S: np.ndarray,
     I: np.ndarray,
@@ -238,7 +232,6 @@ def imu_sample(
     return row + 1
 
 
-@jit
 def flow_accumulate(
     S: np.ndarray,
     P: np.ndarray,
@@ -260,7 +253,6 @@ def flow_accumulate(
     S[S_FLOW_W2DT] += (p * p + q * q) * dt
 
 
-@jit
 def flow_sample(
     S: np.ndarray,
     I: np.ndarray,
@@ -317,7 +309,6 @@ def flow_sample(
     return row + 1
 
 
-@jit
 def sonar_sample(
     S: np.ndarray,
     I: np.ndarray,
@@ -350,7 +341,6 @@ def sonar_sample(
     return row + 1
 
 
-@jit
 def battery_sample(
     S: np.ndarray, I: np.ndarray, P: np.ndarray, NRM: np.ndarray, OUT: np.ndarray, row: int, t: float
 ) -> int:

@@ -26,7 +26,6 @@ import numpy as np
 from flightstack.core.types import BatterySample, FlowSample, ImuSample, RangeSample, TruthSample
 from sim_backend.config import GroundParams, SimConfig
 from sim_backend.dynamics import battery_update, euler_to_quat, quat_to_euler
-from sim_backend.kernel import run_steps
 from sim_backend.layout import (
     I_ARMED,
     I_DROPPED_NRM,
@@ -138,6 +137,7 @@ from sim_backend.layout import (
     X_VEL,
     X_W,
 )
+from sim_backend.native import resolve as resolve_kernel
 from sim_backend.sensors import SensorBatch
 from sim_backend.vehicle_fc import NFS, fc_params
 
@@ -145,7 +145,7 @@ __all__ = ["FAULTS", "G_M_S2", "SensorBatch", "Simulation"]
 
 G_M_S2 = 9.80665  # standard gravity
 FAULTS = ("flow_loss", "sonar_loss", "imu_loss")
-MAX_BATCH_STEPS = 4096  # plant steps per compiled call (bounds the output buffer)
+MAX_BATCH_STEPS = 4096  # plant steps per kernel call (bounds the output buffer)
 NOISE_BLOCK = 1 << 17  # normals drawn per refill; fixed, so the stream is independent of call pattern
 _T_EPS_S = 1e-9
 _STEP_EPS = 1e-6  # fraction of a step: t_s = 0.003 is step 3, not 4 (0.003 * 1000 = 3.0000000000000004)
@@ -157,11 +157,14 @@ class Simulation:
     """One simulated flight. See the module docstring; ``config.vehicle`` is nominal, the plant is
     ``config.true_vehicle()`` (+ payload)."""
 
-    def __init__(self, config: SimConfig, rng: np.random.Generator) -> None:
+    def __init__(self, config: SimConfig, rng: np.random.Generator, *, kernel: str | None = None) -> None:
+        """``kernel``: ``"c"``, ``"python"`` or ``"auto"`` (default: ``$FLIGHTSTACK_SIM_KERNEL``,
+        else auto); see :mod:`sim_backend.native`."""
         if not isinstance(config, SimConfig):
             raise TypeError("config must be a SimConfig")
         if not isinstance(rng, np.random.Generator):
             raise TypeError("rng must be a numpy.random.Generator")
+        self.kernel, self._run_steps = resolve_kernel(kernel)
         self.config = config
         self._rng = rng
         self._dt = config.plant_dt_s
@@ -363,7 +366,7 @@ class Simulation:
                     (self._nrm[int(I[I_NRM]) :], self._rng.standard_normal(NOISE_BLOCK))
                 )
                 I[I_NRM] = 0
-            rows = run_steps(
+            rows = self._run_steps(
                 n, self._S, I, self._P, self._FP, self._FS, self._D, self._nrm, self._out, self._work
             )
             if rows:

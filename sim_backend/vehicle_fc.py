@@ -35,7 +35,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from flightstack.core.errors import ConfigError
-from sim_backend._jit import jit
 from sim_backend.dynamics import euler_to_quat, quat_to_dcm
 from sim_backend.layout import S_FC_OUT, S_IMU, S_SP
 
@@ -153,7 +152,6 @@ def fc_params(
     return fp
 
 
-@jit
 def _qmul(
     aw: float, ax: float, ay: float, az: float, bw: float, bx: float, by: float, bz: float
 ) -> tuple[float, float, float, float]:
@@ -165,7 +163,6 @@ def _qmul(
     )
 
 
-@jit
 def attitude_rate_setpoint(
     FP: np.ndarray,
     qw: float,
@@ -226,7 +223,6 @@ def attitude_rate_setpoint(
     return sp_x, sp_y, sp_z
 
 
-@jit
 def mix(
     FP: np.ndarray,
     thrust_n: float,
@@ -280,7 +276,6 @@ def mix(
     out[out_offset + 3] = math.sqrt(f4 / kf)
 
 
-@jit
 def _rate_axis(
     FP: np.ndarray, FS: np.ndarray, i: int, sp: float, rate: float, flying: bool, have_prev: bool, dt: float
 ) -> float:
@@ -301,7 +296,6 @@ def _rate_axis(
     return acc
 
 
-@jit
 def fc_update(FP: np.ndarray, FS: np.ndarray, S: np.ndarray, armed: bool) -> None:
     """One firmware tick: IMU registers ``S[S_IMU:]`` and setpoint ``S[S_SP:]`` in, rotor speed
     commands out to ``S[S_FC_OUT:]``."""
