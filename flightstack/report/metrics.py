@@ -43,7 +43,7 @@ import csv
 import json
 import math
 from array import array
-from collections.abc import Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -120,20 +120,6 @@ class LogData:
 # ---------------------------------------------------------------------------------------- loading
 
 
-def _parse_float_column(name: str, cells: tuple[str, ...], path: Path) -> FloatArray:
-    try:
-        return np.array([float(c) if c else math.nan for c in cells], dtype=np.float64)
-    except ValueError:
-        for i, c in enumerate(cells):
-            try:
-                float(c) if c else None
-            except ValueError:
-                raise ConfigError(
-                    f"line {i + 2}: column {name!r} is not a number: {c!r}", where=str(path)
-                ) from None
-        raise
-
-
 def _load_events(path: Path) -> tuple[Event, ...]:
     if not path.is_file():
         return ()
@@ -173,12 +159,26 @@ def _load_meta(path: Path) -> dict[str, Any] | None:
     return meta
 
 
+# What :func:`summarize_file` reads of a CSV log (a third of a simulator log's columns).
+SUMMARY_COLUMNS: frozenset[str] = frozenset(
+    ["t_s", "mode", *TRUTH_COLUMNS]
+    + [f"{a}{s}" for a in POSITION_AXES for s in ("_m", "_ref_m")]
+    + [f"{a}{s}" for a in ATTITUDE_AXES for s in ("_rad", "_ref_rad")]
+)
+CHUNK_ROWS = 4096  # rows per chunk when a log is summarised as a stream (bounded memory)
 
-def _read_csv_columns(p: Path, warnings: list[str]) -> dict[str, np.ndarray]:
-    """Stream the CSV into one float64 array per numeric column (and a list per text column).
 
-    Streaming keeps memory at ~8 bytes per cell: a 10-minute flight log (60 000 rows x 60
-    columns) costs ~30 MB here, where materialising every row as Python strings cost ~500 MB.
+def _csv_chunks(
+    p: Path, warnings: list[str], only: frozenset[str] | None, *, chunk_rows: int | None
+) -> Iterator[dict[str, np.ndarray]]:
+    """Stream the CSV as chunks of ``chunk_rows`` rows (None: one chunk), each a dict of one
+    float64 array per numeric column (NaN for empty fields) and a str array per text column.
+
+    Checks every kept cell, the field count of every row and ``t_s`` (finite, never decreasing,
+    across chunks too); errors are one-line ConfigErrors naming the line. A truncated last row (a
+    crash mid-write) is dropped with a warning. ``only``: keep just these columns (the others are
+    neither converted nor checked). Memory: ~8 bytes per kept cell of one chunk, where
+    materialising every row as Python strings cost ~500 MB for a 10-minute log.
     """
     try:
         size = p.stat().st_size
@@ -199,21 +199,48 @@ def _read_csv_columns(p: Path, warnings: list[str]) -> dict[str, np.ndarray]:
             if missing:
                 raise ConfigError(f"missing columns: {', '.join(missing)}", where=str(p))
             n = len(header)
-            num = [(i, name, array("d")) for i, name in enumerate(header) if name not in STRING_COLUMNS]
-            txt: list[tuple[int, str, list[str]]] = [
-                (i, name, []) for i, name in enumerate(header) if name in STRING_COLUMNS
-            ]
+            keep = [(i, name) for i, name in enumerate(header) if only is None or name in only]
+            num_spec = [(i, name) for i, name in keep if name not in STRING_COLUMNS]
+            txt_spec = [(i, name) for i, name in keep if name in STRING_COLUMNS]
+            t_index = header.index("t_s")
+            interned: dict[str, str] = {}  # a mode column holds a handful of distinct strings
             nan = math.nan
-            pending: list[str] | None = None
-            pending_line = 0
-            blank_since: int | None = None
-            line = 1
-            rows = 0
+            num: list[array[float]] = []
+            txt: list[list[str]] = []
+            t_prev = -math.inf
+            state = {"rows": 0}
+
+            def fresh() -> None:
+                num[:] = [array("d") for _ in num_spec]
+                txt[:] = [[] for _ in txt_spec]
+
+            def flush() -> dict[str, np.ndarray]:
+                cols: dict[str, np.ndarray] = {}
+                for (_i, nm), arr in zip(num_spec, num, strict=True):
+                    cols[nm] = np.frombuffer(arr, dtype=np.float64)  # shares the buffer: no copy
+                for (_i, nm), lst in zip(txt_spec, txt, strict=True):
+                    cols[nm] = np.array(lst, dtype=str)
+                fresh()
+                return {name: cols[name] for name in header if name in cols}
 
             def consume(r: list[str], ln: int) -> None:
+                nonlocal t_prev
                 if len(r) != n:
                     raise ConfigError(f"line {ln}: expected {n} fields, got {len(r)}", where=str(p))
-                for i, name, arr in num:
+                row_no = state["rows"] + 2  # the file line of this row if no blank lines precede it
+                try:
+                    t = float(r[t_index])
+                except ValueError:
+                    t = nan
+                if not math.isfinite(t):
+                    cell = r[t_index]
+                    if cell and not _is_float(cell):
+                        raise ConfigError(f"line {ln}: column 't_s' is not a number: {cell!r}", where=str(p))
+                    raise ConfigError(f"line {row_no}: t_s is empty or not finite", where=str(p))
+                if t < t_prev:
+                    raise ConfigError(f"line {row_no}: t_s decreases ({t_prev!r} -> {t!r})", where=str(p))
+                t_prev = t
+                for (i, name), arr in zip(num_spec, num, strict=True):
                     c = r[i]
                     try:
                         arr.append(float(c) if c else nan)
@@ -221,9 +248,17 @@ def _read_csv_columns(p: Path, warnings: list[str]) -> dict[str, np.ndarray]:
                         raise ConfigError(
                             f"line {ln}: column {name!r} is not a number: {c!r}", where=str(p)
                         ) from None
-                for i, _name, lst in txt:
-                    lst.append(r[i])
+                for (i, _name), lst in zip(txt_spec, txt, strict=True):
+                    c = r[i]
+                    lst.append(interned.setdefault(c, c))
+                state["rows"] += 1
 
+            fresh()
+            pending: list[str] | None = None
+            pending_line = 0
+            blank_since: int | None = None
+            line = 1
+            in_chunk = 0
             for row in reader:
                 line += 1
                 if not row:
@@ -234,34 +269,51 @@ def _read_csv_columns(p: Path, warnings: list[str]) -> dict[str, np.ndarray]:
                     raise ConfigError(f"line {blank_since}: expected {n} fields, got 0", where=str(p))
                 if pending is not None:
                     consume(pending, pending_line)
-                    rows += 1
+                    in_chunk += 1
+                    if chunk_rows is not None and in_chunk >= chunk_rows:
+                        yield flush()
+                        in_chunk = 0
                 pending, pending_line = row, line
             if pending is not None:
                 if len(pending) != n or (blank_since is None and not ends_with_newline):
                     warnings.append(f"line {pending_line}: incomplete last row dropped")
                 else:
                     consume(pending, pending_line)
-                    rows += 1
+                    in_chunk += 1
+            if state["rows"] == 0:
+                raise ConfigError("log has a header but no rows", where=str(p))
+            if in_chunk:
+                yield flush()
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"cannot read log: {exc}", where=str(p)) from None
     except csv.Error as exc:
         raise ConfigError(f"malformed CSV: {exc}", where=str(p)) from None
-    if rows == 0:
-        raise ConfigError("log has a header but no rows", where=str(p))
-    columns: dict[str, np.ndarray] = {}
-    for _i, nm, arr in num:
-        columns[nm] = np.frombuffer(arr, dtype=np.float64)  # shares the array's buffer: no copy
-    for _i, nm, lst in txt:
-        columns[nm] = np.array(lst, dtype=str)
-    return {name: columns[name] for name in header}
 
-def load_log(path: str | Path) -> LogData:
+
+def _is_float(cell: str) -> bool:
+    try:
+        float(cell)
+    except ValueError:
+        return False
+    return True
+
+
+def _check_path(p: Path) -> None:
+    if not p.exists():
+        raise ConfigError("log file not found", where=str(p))
+    if not p.is_file():
+        raise ConfigError("not a file", where=str(p))
+
+
+def load_log(path: str | Path, *, columns: Iterable[str] | None = None) -> LogData:
     """Read a flight log (CSV, or ULog ``.ulg`` written by flightstack) and its sidecars.
 
     Parameters
     ----------
     path : str | Path
         the CSV log; ``LOG.events.csv`` and ``LOG.meta.json`` beside it are read if present
+    columns : iterable of str, optional
+        load only these columns of a CSV log (``t_s`` always); default: all, each checked
 
     Raises
     ------
@@ -271,24 +323,15 @@ def load_log(path: str | Path) -> LogData:
         malformed sidecar. A truncated last line (a crash mid-write) is dropped with a warning.
     """
     p = Path(path)
-    if not p.exists():
-        raise ConfigError("log file not found", where=str(p))
-    if not p.is_file():
-        raise ConfigError("not a file", where=str(p))
+    _check_path(p)
     if p.suffix.lower() == ".ulg":
         return _load_ulog(p)
     warnings: list[str] = []
-    columns = _read_csv_columns(p, warnings)
-    t = columns["t_s"]
-    if not np.isfinite(t).all():
-        bad = int(np.flatnonzero(~np.isfinite(t))[0])
-        raise ConfigError(f"line {bad + 2}: t_s is empty or not finite", where=str(p))
-    if t.size > 1 and (np.diff(t) < 0.0).any():
-        bad = int(np.flatnonzero(np.diff(t) < 0.0)[0]) + 1
-        raise ConfigError(f"line {bad + 2}: t_s decreases ({t[bad - 1]!r} -> {t[bad]!r})", where=str(p))
+    only = None if columns is None else frozenset(columns) | {"t_s"}
+    (cols,) = tuple(_csv_chunks(p, warnings, only, chunk_rows=None))
     return LogData(
         path=p,
-        columns=columns,
+        columns=cols,
         events=_load_events(events_path(p)),
         meta=_load_meta(meta_path(p)),
         warnings=tuple(warnings),
@@ -333,6 +376,10 @@ def _load_ulog(p: Path) -> LogData:
 
 
 # ---------------------------------------------------------------------------------------- metrics
+#
+# One implementation, fed in chunks: :func:`summary` feeds it a LogData's arrays, and
+# :func:`summarize_file` the CSV log straight from disk, so a post-flight evaluation holds one
+# chunk of the log (plus a 1 s trailing window per disturbance axis), whatever the flight's length.
 
 
 def wrap_pi(angle_rad: FloatArray) -> FloatArray:
@@ -340,74 +387,446 @@ def wrap_pi(angle_rad: FloatArray) -> FloatArray:
     return np.asarray((angle_rad + math.pi) % (2.0 * math.pi) - math.pi, dtype=np.float64)
 
 
-def _stats(e: FloatArray) -> tuple[float | None, float | None, float | None]:
-    """(RMSE, AVME, signed max error) of the finite samples of ``e``."""
-    e = e[np.isfinite(e)]
-    if e.size == 0:
-        return None, None, None
-    a = np.abs(e)
-    i = int(np.argmax(a))
-    return float(math.sqrt(float(np.mean(e * e)))), float(a[i]), float(e[i])
+class _Stat:
+    """RMSE, AVME and signed max error of the finite samples seen so far; of samples with equal
+    ``|e|`` the first one gives the sign."""
+
+    __slots__ = ("n", "sumsq", "best_abs", "best")
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.sumsq = 0.0
+        self.best_abs = -1.0
+        self.best = 0.0
+
+    def add(self, e: FloatArray) -> None:
+        f = e[np.isfinite(e)]
+        if f.size == 0:
+            return
+        self.n += int(f.size)
+        self.sumsq += float(np.dot(f, f))
+        a = np.abs(f)
+        i = int(np.argmax(a))
+        if a[i] > self.best_abs:
+            self.best_abs = float(a[i])
+            self.best = float(f[i])
+
+    def result(self, scale: float = 1.0) -> tuple[float | None, float | None, float | None]:
+        if self.n == 0:
+            return None, None, None
+        return math.sqrt(self.sumsq / self.n) * scale, self.best_abs * scale, self.best * scale
+
+    @property
+    def peak_abs(self) -> float | None:
+        return self.best_abs if self.n else None
+
+    @property
+    def peak_signed(self) -> float | None:
+        return self.best if self.n else None
 
 
-def position_errors(log: LogData, *, truth: bool = False) -> dict[str, FloatArray]:
-    """Position error per axis over all rows [m]: estimate (or truth) minus reference, NED."""
-    suffix = "_true_m" if truth else "_m"
-    return {a: log[f"{a}{suffix}"] - log[f"{a}_ref_m"] for a in POSITION_AXES}
+def _in_span(t: FloatArray, lo: float, hi: float | None, *, hi_inclusive: bool) -> np.ndarray:
+    mask = t >= lo
+    if hi is not None:
+        mask &= (t <= hi) if hi_inclusive else (t < hi)
+    return mask
 
 
-def attitude_errors(log: LogData, *, truth: bool = False) -> dict[str, FloatArray]:
-    """Attitude error per axis over all rows [rad]; yaw wrapped into [-pi, pi)."""
-    suffix = "_true_rad" if truth else "_rad"
+class _Chunk:
+    """One chunk of rows with its error series, computed once and shared by every consumer."""
+
+    def __init__(self, cols: Mapping[str, np.ndarray], truth: bool) -> None:
+        self.t: FloatArray = np.asarray(cols["t_s"], dtype=np.float64)
+        self.mode = cols["mode"]
+        self.pos = {a: cols[f"{a}_m"] - cols[f"{a}_ref_m"] for a in POSITION_AXES}
+        self.att = _attitude_errors(cols, "_rad")
+        self.pos_true: dict[str, FloatArray] = {}
+        self.att_true: dict[str, FloatArray] = {}
+        if truth:
+            self.pos_true = {a: cols[f"{a}_true_m"] - cols[f"{a}_ref_m"] for a in POSITION_AXES}
+            self.att_true = _attitude_errors(cols, "_true_rad")
+
+    def axis_error(self, axis: str, truth: bool) -> tuple[FloatArray, float]:
+        """Error series for a disturbance axis and the factor to its report unit (m, or deg for yaw)."""
+        pos = self.pos_true if truth else self.pos
+        if axis in POSITION_AXES:
+            return pos[axis], 1.0
+        if axis == "xy":
+            return np.hypot(pos["x"], pos["y"]), 1.0
+        return (self.att_true if truth else self.att)["yaw"], math.degrees(1.0)
+
+
+def _attitude_errors(cols: Mapping[str, np.ndarray], suffix: str) -> dict[str, FloatArray]:
     return {
-        "roll": log[f"roll{suffix}"] - log["roll_ref_rad"],
-        "pitch": log[f"pitch{suffix}"] - log["pitch_ref_rad"],
-        "yaw": wrap_pi(log[f"yaw{suffix}"] - log["yaw_ref_rad"]),
+        "roll": cols[f"roll{suffix}"] - cols["roll_ref_rad"],
+        "pitch": cols[f"pitch{suffix}"] - cols["pitch_ref_rad"],
+        "yaw": wrap_pi(cols[f"yaw{suffix}"] - cols["yaw_ref_rad"]),
     }
 
 
-def select_rows(log: LogData, window_s: Window = None) -> np.ndarray:
-    """Boolean mask of the rows the metrics use (module docstring: "Sample selection")."""
-    mode = log["mode"]
-    if window_s is None:
-        return np.asarray(mode == MISSION_MODE)
-    lo, hi = window_s
-    t = log.t_s
-    mask = np.isin(mode, sorted(FLIGHT_MODES))
-    if lo is not None:
-        mask &= t >= lo
-    if hi is not None:
-        mask &= t <= hi
-    return np.asarray(mask)
+class _WindowStats:
+    """Table 3 figures over the rows one window selects (module docstring: "Sample selection")."""
+
+    def __init__(self, window: Window) -> None:
+        self.window = window
+        self.n = 0
+        self.t_first: float | None = None
+        self.t_last: float | None = None
+        self.stats = {
+            key: {a: _Stat() for a in axes}
+            for key, axes in (
+                ("pos", POSITION_AXES),
+                ("att", ATTITUDE_AXES),
+                ("pos_true", POSITION_AXES),
+                ("att_true", ATTITUDE_AXES),
+            )
+        }
+
+    def select(self, c: _Chunk) -> np.ndarray:
+        if self.window is None:
+            return np.asarray(c.mode == MISSION_MODE)
+        lo, hi = self.window
+        mask = np.isin(c.mode, sorted(FLIGHT_MODES))
+        if lo is not None:
+            mask &= c.t >= lo
+        if hi is not None:
+            mask &= c.t <= hi
+        return np.asarray(mask)
+
+    def add(self, c: _Chunk) -> None:
+        sel = self.select(c)
+        k = int(np.count_nonzero(sel))
+        if k == 0:
+            return
+        ts = c.t[sel]
+        if self.t_first is None:
+            self.t_first = float(ts[0])
+        self.t_last = float(ts[-1])
+        self.n += k
+        for key, series in (
+            ("pos", c.pos),
+            ("att", c.att),
+            ("pos_true", c.pos_true),
+            ("att_true", c.att_true),
+        ):
+            for axis, e in series.items():
+                self.stats[key][axis].add(e[sel])
+
+    def figures(self, key: str, scale: float = 1.0) -> tuple[dict, dict, dict]:
+        rmse: dict[str, float | None] = {}
+        avme: dict[str, float | None] = {}
+        mx: dict[str, float | None] = {}
+        for axis, st in self.stats[key].items():
+            rmse[axis], avme[axis], mx[axis] = st.result(scale)
+        return rmse, avme, mx
 
 
-def _axis_stats(
-    errors: Mapping[str, FloatArray], sel: np.ndarray, scale: float = 1.0
-) -> tuple[dict, dict, dict]:
-    rmse: dict[str, float | None] = {}
-    avme: dict[str, float | None] = {}
-    mx: dict[str, float | None] = {}
-    for axis, e in errors.items():
-        r, a, m = _stats(e[sel])
-        rmse[axis] = None if r is None else r * scale
-        avme[axis] = None if a is None else a * scale
-        mx[axis] = None if m is None else m * scale
-    return rmse, avme, mx
+class _ModeTime:
+    """Seconds per mode: each row lasts until the next one; the last row lasts as long as the
+    interval before it (0 for a one-row log)."""
+
+    def __init__(self) -> None:
+        self.totals: dict[str, float] = {}
+        self.last_t: float | None = None
+        self.last_mode: str | None = None
+        self.last_dt = 0.0
+
+    def add(self, t: FloatArray, mode: np.ndarray) -> None:
+        if t.size == 0:
+            return
+        if self.last_t is not None:
+            t = np.concatenate(([self.last_t], t))
+            mode = np.concatenate((np.array([self.last_mode]), mode))  # widest string dtype wins
+        dur = np.diff(t)
+        if dur.size:
+            head = mode[:-1]
+            _, first = np.unique(head, return_index=True)
+            for m in head[np.sort(first)].tolist():
+                self.totals[m] = self.totals.get(m, 0.0) + float(np.sum(dur[head == m]))
+            self.last_dt = float(dur[-1])
+        self.last_t = float(t[-1])
+        self.last_mode = str(mode[-1])
+
+    def result(self) -> dict[str, float]:
+        out = dict(self.totals)
+        if self.last_mode is not None:
+            out[self.last_mode] = out.get(self.last_mode, 0.0) + self.last_dt
+        return out
 
 
-def mode_seconds(log: LogData) -> dict[str, float]:
-    """Seconds spent in each mode over the whole log (each row lasts until the next one; the
-    last row lasts the median row interval)."""
-    t = log.t_s
-    if t.size == 0:
-        return {}
-    dt = np.diff(t)
-    last = float(np.median(dt)) if dt.size else 0.0
-    dur = np.append(dt, last)
-    out: dict[str, float] = {}
-    for m, d in zip(log["mode"].tolist(), dur.tolist(), strict=True):
-        out[m] = out.get(m, 0.0) + d
-    return out
+class _MovingAbsMean:
+    """Trailing moving average of ``|e|``: at sample i, the mean over the samples with
+    ``t_i - window_s < t_j <= t_i`` (NaN samples left out; NaN where the window has none),
+    computed chunk by chunk with the last ``window_s`` of rows carried over."""
+
+    def __init__(self, window_s: float = RECOVERY_WINDOW_S) -> None:
+        self.window_s = window_s
+        self.t = np.empty(0)
+        self.a = np.empty(0)
+        self.f = np.empty(0, dtype=np.int64)
+
+    def add(self, t: FloatArray, e: FloatArray) -> FloatArray:
+        finite = np.isfinite(e)
+        k = self.t.size
+        tt = np.concatenate((self.t, t))
+        aa = np.concatenate((self.a, np.where(finite, np.abs(e), 0.0)))
+        ff = np.concatenate((self.f, finite.astype(np.int64)))
+        s = np.concatenate(([0.0], np.cumsum(aa)))
+        c = np.concatenate(([0], np.cumsum(ff)))
+        idx = np.arange(k, tt.size)
+        lo = np.searchsorted(tt, tt[idx] - self.window_s, side="right")
+        count = c[idx + 1] - c[lo]
+        total = s[idx + 1] - s[lo]
+        keep = int(np.searchsorted(tt, tt[-1] - self.window_s, side="right")) if tt.size else 0
+        self.t, self.a, self.f = tt[keep:], aa[keep:], ff[keep:]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.asarray(np.where(count > 0, total / np.maximum(count, 1), math.nan), dtype=np.float64)
+
+
+class _Recovery:
+    """Recovery time after an edge (module docstring): 0 if the moving average never reaches the
+    threshold in ``[edge_s, until_s)``, None if it never falls back below it."""
+
+    def __init__(self, edge_s: float, until_s: float | None, threshold: float = RECOVERY_THRESHOLD_M) -> None:
+        self.edge_s = edge_s
+        self.until_s = until_s
+        self.threshold = threshold
+        self.above = False
+        self.value: float | None = None
+        self.done = False
+
+    def add(self, t: FloatArray, ma: FloatArray) -> None:
+        if self.done:
+            return
+        idx = np.flatnonzero(_in_span(t, self.edge_s, self.until_s, hi_inclusive=False))
+        if idx.size == 0:
+            return
+        m = ma[idx]
+        if not self.above:
+            above = np.flatnonzero(m >= self.threshold)
+            if above.size == 0:
+                return
+            self.above = True
+            idx, m = idx[above[0] :], m[above[0] :]
+        below = np.flatnonzero(m < self.threshold)
+        if below.size:
+            self.value = float(t[idx[below[0]]] - self.edge_s)
+            self.done = True
+
+    def result(self) -> float | None:
+        if self.done:
+            return self.value
+        return None if self.above else 0.0
+
+
+def _axes_overlap(a: str, b: str) -> bool:
+    return a == b or (a == "xy" and b in ("x", "y")) or (b == "xy" and a in ("x", "y"))
+
+
+def _next_edge(windows: list[DisturbanceWindow], axis: str, after_s: float) -> float | None:
+    """The first disturbance edge (on or off, any disturbance driving an overlapping axis)
+    strictly after ``after_s``: where a recovery scan must stop."""
+    times = [
+        t
+        for o in windows
+        if _axes_overlap(o.axis, axis)
+        for t in (o.start_s, o.end_s)
+        if t is not None and t > after_s
+    ]
+    return min(times) if times else None
+
+
+class _DisturbanceTrack:
+    """Peak, per-edge signed peaks and recoveries of one disturbance window, on the estimate or
+    on the truth. Over all rows of the log (the window selection does not apply)."""
+
+    def __init__(self, w: DisturbanceWindow, windows: list[DisturbanceWindow], truth: bool) -> None:
+        self.w = w
+        self.truth = truth
+        self.peak_hi = None if w.end_s is None else w.end_s + PEAK_TAIL_S
+        self.peak = _Stat()
+        self.on_peak = _Stat()
+        self.off_peak = _Stat() if w.end_s is not None else None
+        self.has_ma = w.axis != "yaw"
+        self.rec_on = _Recovery(w.start_s, _next_edge(windows, w.axis, w.start_s)) if self.has_ma else None
+        self.rec_off = (
+            _Recovery(w.end_s, _next_edge(windows, w.axis, w.end_s))
+            if self.has_ma and w.end_s is not None
+            else None
+        )
+        self.scale = 1.0
+
+    def add(self, t: FloatArray, e: FloatArray, scale: float, ma: FloatArray | None) -> None:
+        w = self.w
+        self.scale = scale
+        self.peak.add(e[_in_span(t, w.start_s, self.peak_hi, hi_inclusive=True)])
+        self.on_peak.add(e[_in_span(t, w.start_s, w.end_s, hi_inclusive=False)])
+        if self.off_peak is not None and w.end_s is not None:
+            self.off_peak.add(e[_in_span(t, w.end_s, w.end_s + PEAK_TAIL_S, hi_inclusive=True)])
+        if ma is not None:
+            for rec in (self.rec_on, self.rec_off):
+                if rec is not None:
+                    rec.add(t, ma)
+
+    def report(self) -> dict[str, Any]:
+        def scaled(v: float | None) -> float | None:
+            return None if v is None else v * self.scale
+
+        edges: list[dict[str, Any]] = [
+            {
+                "edge": "on",
+                "t_s": self.w.start_s,
+                "peak": scaled(self.on_peak.peak_signed),
+                "recovery_s": None if self.rec_on is None else self.rec_on.result(),
+            }
+        ]
+        if self.off_peak is not None:
+            edges.append(
+                {
+                    "edge": "off",
+                    "t_s": self.w.end_s,
+                    "peak": scaled(self.off_peak.peak_signed),
+                    "recovery_s": None if self.rec_off is None else self.rec_off.result(),
+                }
+            )
+        recs = [ed["recovery_s"] for ed in edges]
+        recovery = None if not self.has_ma or any(r is None for r in recs) else max(recs)
+        return {"peak": scaled(self.peak.peak_abs), "recovery_s": recovery, "edges": edges}
+
+
+class Summarizer:
+    """Accumulates the report of one log over its rows, fed chunk by chunk (:meth:`add`), for
+    any number of row selections at once (``windows``; None is the default selection)."""
+
+    def __init__(
+        self,
+        path: Path,
+        columns: Iterable[str],
+        windows: Iterable[Window],
+        events: tuple[Event, ...],
+    ) -> None:
+        self.path = path
+        names = set(columns)
+        self.truth_columns = all(c in names for c in TRUTH_COLUMNS)
+        self.any_truth = False
+        self.windows = {w: _WindowStats(w) for w in dict.fromkeys(windows)}
+        self.modes = _ModeTime()
+        self.t_first: float | None = None
+        self.t_last: float | None = None
+        self.dwindows, self.pair_warnings = disturbance_windows_from(events)
+        self.tracks: list[tuple[_DisturbanceTrack, _DisturbanceTrack | None]] = [
+            (
+                _DisturbanceTrack(w, self.dwindows, truth=False),
+                _DisturbanceTrack(w, self.dwindows, truth=True) if self.truth_columns else None,
+            )
+            for w in self.dwindows
+        ]
+        self.mas: dict[tuple[str, bool], _MovingAbsMean] = {}
+        for est, tru in self.tracks:
+            for tr in (est, tru):
+                if tr is not None and tr.has_ma:
+                    self.mas.setdefault((tr.w.axis, tr.truth), _MovingAbsMean())
+
+    def add(self, cols: Mapping[str, np.ndarray]) -> None:
+        """Feed the next rows (in log order), one array per column."""
+        c = _Chunk(cols, self.truth_columns)
+        if c.t.size == 0:
+            return
+        if self.t_first is None:
+            self.t_first = float(c.t[0])
+        self.t_last = float(c.t[-1])
+        if self.truth_columns and not self.any_truth:
+            self.any_truth = bool(np.isfinite(cols["x_true_m"]).any())
+        for ws in self.windows.values():
+            ws.add(c)
+        self.modes.add(c.t, c.mode)
+        ma = {key: m.add(c.t, c.axis_error(*key)[0]) for key, m in self.mas.items()}
+        for est, tru in self.tracks:
+            for tr in (est, tru):
+                if tr is not None:
+                    e, scale = c.axis_error(tr.w.axis, tr.truth)
+                    tr.add(c.t, e, scale, ma.get((tr.w.axis, tr.truth)))
+
+    @property
+    def has_truth(self) -> bool:
+        return self.truth_columns and self.any_truth
+
+    def _disturbances(self) -> list[dict[str, Any]]:
+        out: list[dict[str, Any]] = []
+        for est_track, tru_track in self.tracks:
+            w = est_track.w
+            est = est_track.report()
+            unit = "deg" if w.axis == "yaw" else "m"
+            item: dict[str, Any] = {
+                "name": w.name,
+                "axis": w.axis,
+                "point": w.point,
+                "start_s": w.start_s,
+                "end_s": w.end_s,
+                "peak_m": est["peak"] if unit == "m" else None,
+                "recovery_s": est["recovery_s"],
+            }
+            if unit == "deg":
+                item["peak_deg"] = est["peak"]
+            item["edges"] = [
+                {**{k: v for k, v in ed.items() if k != "peak"}, f"peak_{unit}": ed["peak"]}
+                for ed in est["edges"]
+            ]
+            if self.has_truth and tru_track is not None:
+                tr = tru_track.report()
+                item[f"peak_true_{unit}"] = tr["peak"]
+                item["recovery_true_s"] = tr["recovery_s"]
+            out.append(item)
+        return out
+
+    def result(
+        self, window: Window = None, *, meta: dict[str, Any] | None = None, warnings: Iterable[str] = ()
+    ) -> dict[str, Any]:
+        """The report of the rows ``window`` selects (it must be one of the constructor's)."""
+        ws = self.windows[window]
+        if ws.n == 0 or ws.t_first is None or ws.t_last is None:
+            if window is None:
+                raise ConfigError(
+                    "no rows in mode 'mission'; pass a window (--window A:B) to choose rows",
+                    where=str(self.path),
+                )
+            lo, hi = window
+            raise ConfigError(
+                f"no flight rows in window {'' if lo is None else lo}:{'' if hi is None else hi}",
+                where=str(self.path),
+            )
+        rmse_m, avme_m, max_m = ws.figures("pos")
+        deg = math.degrees(1.0)
+        rmse_deg, avme_deg, max_deg = ws.figures("att", deg)
+        out: dict[str, Any] = {
+            "log": str(self.path),
+            "selection": "mode=mission" if window is None else "window",
+            "window_s": [ws.t_first, ws.t_last],
+            "n_samples": ws.n,
+            "duration_s": ws.t_last - ws.t_first,
+            "rmse_m": rmse_m,
+            "avme_m": avme_m,
+            "max_error_m": max_m,
+            "rmse_true_m": None,
+            "avme_true_m": None,
+            "max_error_true_m": None,
+            "rmse_deg": rmse_deg,
+            "avme_deg": avme_deg,
+            "max_error_deg": max_deg,
+        }
+        if self.has_truth:
+            out["rmse_true_m"], out["avme_true_m"], out["max_error_true_m"] = ws.figures("pos_true")
+            out["rmse_true_deg"], out["avme_true_deg"], out["max_error_true_deg"] = ws.figures(
+                "att_true", deg
+            )
+        out["disturbances"] = self._disturbances()
+        out["modes"] = self.modes.result()
+        out["log_duration_s"] = (self.t_last or 0.0) - (self.t_first or 0.0)
+        meta = meta or {}
+        out["backend"] = meta.get("backend")
+        out["seed"] = meta.get("seed")
+        out["warnings"] = list(warnings) + list(self.pair_warnings)
+        return out
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -424,10 +843,15 @@ class DisturbanceWindow:
 def disturbance_windows(log: LogData) -> tuple[list[DisturbanceWindow], list[str]]:
     """Pair the log's disturbance events by name; returns the windows and warnings (an off
     without an on, a second on while one is open)."""
+    return disturbance_windows_from(log.events)
+
+
+def disturbance_windows_from(events: Iterable[Event]) -> tuple[list[DisturbanceWindow], list[str]]:
+    """:func:`disturbance_windows` of an events sequence."""
     windows: list[DisturbanceWindow] = []
     warnings: list[str] = []
     open_: dict[str, tuple[float, dict[str, str]]] = {}
-    for ev in sorted(log.events, key=lambda e: e.t_s):
+    for ev in sorted(events, key=lambda e: e.t_s):
         if ev.event not in (EVENT_DISTURBANCE_ON, EVENT_DISTURBANCE_OFF):
             continue
         name, fields = parse_detail(ev.detail)
@@ -455,162 +879,17 @@ def _window(name: str, fields: dict[str, str], start_s: float, end_s: float | No
     )
 
 
-def moving_abs_mean(t_s: FloatArray, e: FloatArray, window_s: float = RECOVERY_WINDOW_S) -> FloatArray:
-    """Trailing moving average of ``|e|``: at sample i, the mean over the samples with
-    ``t_i - window_s < t_j <= t_i`` (NaN samples left out; NaN where the window has none)."""
-    finite = np.isfinite(e)
-    a = np.where(finite, np.abs(e), 0.0)
-    s = np.concatenate(([0.0], np.cumsum(a)))
-    c = np.concatenate(([0], np.cumsum(finite.astype(np.int64))))
-    idx = np.arange(t_s.size)
-    lo = np.searchsorted(t_s, t_s - window_s, side="right")
-    count = c[idx + 1] - c[lo]
-    total = s[idx + 1] - s[lo]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(count > 0, total / np.maximum(count, 1), math.nan)
+def summaries(log: LogData, windows: Iterable[Window]) -> dict[Window, dict[str, Any]]:
+    """The report (:func:`summary`) of ``log`` for each of ``windows`` in one pass."""
+    wins = list(dict.fromkeys(windows))
+    acc = Summarizer(log.path, log.columns.keys(), wins, log.events)
+    n = log.n_rows
+    for i in range(0, n, CHUNK_ROWS):
+        acc.add({k: v[i : i + CHUNK_ROWS] for k, v in log.columns.items()})
+    return {w: acc.result(w, meta=log.meta, warnings=log.warnings) for w in wins}
 
 
-def recovery_time(
-    t_s: FloatArray,
-    ma: FloatArray,
-    edge_s: float,
-    until_s: float | None,
-    threshold: float = RECOVERY_THRESHOLD_M,
-) -> float | None:
-    """Recovery time after an edge (module docstring): 0 if the moving average ``ma`` never
-    reaches ``threshold`` in ``[edge_s, until_s)``, None if it never falls back below it."""
-    mask = t_s >= edge_s
-    if until_s is not None:
-        mask &= t_s < until_s
-    idx = np.flatnonzero(mask)
-    m = ma[idx]
-    above = np.flatnonzero(m >= threshold)
-    if above.size == 0:
-        return 0.0
-    below = np.flatnonzero(m[above[0] :] < threshold)
-    if below.size == 0:
-        return None
-    return float(t_s[idx[above[0] + below[0]]] - edge_s)
-
-
-def _signed_peak(
-    t_s: FloatArray, e: FloatArray, lo: float, hi: float | None, *, hi_inclusive: bool
-) -> float | None:
-    mask = t_s >= lo
-    if hi is not None:
-        mask &= (t_s <= hi) if hi_inclusive else (t_s < hi)
-    v = e[mask]
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        return None
-    return float(v[int(np.argmax(np.abs(v)))])
-
-
-def _axis_error(log: LogData, axis: str, *, truth: bool) -> tuple[FloatArray, float]:
-    """Error series for a disturbance axis and the factor to its report unit (m, or deg for yaw)."""
-    if axis in POSITION_AXES:
-        return position_errors(log, truth=truth)[axis], 1.0
-    if axis == "xy":
-        pe = position_errors(log, truth=truth)
-        return np.hypot(pe["x"], pe["y"]), 1.0
-    return attitude_errors(log, truth=truth)["yaw"], math.degrees(1.0)
-
-
-def _axes_overlap(a: str, b: str) -> bool:
-    return a == b or (a == "xy" and b in ("x", "y")) or (b == "xy" and a in ("x", "y"))
-
-
-def _next_edge(windows: list[DisturbanceWindow], axis: str, after_s: float) -> float | None:
-    """The first disturbance edge (on or off, any disturbance driving an overlapping axis)
-    strictly after ``after_s``: where a recovery scan must stop."""
-    times = [
-        t
-        for o in windows
-        if _axes_overlap(o.axis, axis)
-        for t in (o.start_s, o.end_s)
-        if t is not None and t > after_s
-    ]
-    return min(times) if times else None
-
-
-def _disturbance_report(
-    log: LogData, w: DisturbanceWindow, windows: list[DisturbanceWindow], *, truth: bool
-) -> dict[str, Any]:
-    t = log.t_s
-    e, scale = _axis_error(log, w.axis, truth=truth)
-    is_yaw = w.axis == "yaw"
-    hi = None if w.end_s is None else w.end_s + PEAK_TAIL_S
-    mask = t >= w.start_s
-    if hi is not None:
-        mask &= t <= hi
-    v = np.abs(e[mask])
-    v = v[np.isfinite(v)]
-    peak = float(v.max()) * scale if v.size else None
-    ma = None if is_yaw else moving_abs_mean(t, e)
-    edges: list[dict[str, Any]] = []
-    on_peak = _signed_peak(t, e, w.start_s, w.end_s, hi_inclusive=False)
-    edges.append(
-        {
-            "edge": "on",
-            "t_s": w.start_s,
-            "peak": None if on_peak is None else on_peak * scale,
-            "recovery_s": None
-            if ma is None
-            else recovery_time(t, ma, w.start_s, _next_edge(windows, w.axis, w.start_s)),
-        }
-    )
-    if w.end_s is not None:
-        off_peak = _signed_peak(t, e, w.end_s, w.end_s + PEAK_TAIL_S, hi_inclusive=True)
-        edges.append(
-            {
-                "edge": "off",
-                "t_s": w.end_s,
-                "peak": None if off_peak is None else off_peak * scale,
-                "recovery_s": None
-                if ma is None
-                else recovery_time(t, ma, w.end_s, _next_edge(windows, w.axis, w.end_s)),
-            }
-        )
-    recs = [ed["recovery_s"] for ed in edges]
-    recovery = None if ma is None or any(r is None for r in recs) else max(recs)
-    return {"peak": peak, "recovery_s": recovery, "edges": edges}
-
-
-def disturbance_summary(log: LogData) -> tuple[list[dict[str, Any]], list[str]]:
-    """The ``disturbances`` list of the report (module docstring) and pairing warnings."""
-    windows, warnings = disturbance_windows(log)
-    truth = log.has_truth
-    out: list[dict[str, Any]] = []
-    for w in windows:
-        est = _disturbance_report(log, w, windows, truth=False)
-        unit = "deg" if w.axis == "yaw" else "m"
-        item: dict[str, Any] = {
-            "name": w.name,
-            "axis": w.axis,
-            "point": w.point,
-            "start_s": w.start_s,
-            "end_s": w.end_s,
-            "peak_m": est["peak"] if unit == "m" else None,
-            "recovery_s": est["recovery_s"],
-        }
-        if unit == "deg":
-            item["peak_deg"] = est["peak"]
-        item["edges"] = [
-            {**{k: v for k, v in ed.items() if k != "peak"}, f"peak_{unit}": ed["peak"]}
-            for ed in est["edges"]
-        ]
-        if truth:
-            tr = _disturbance_report(log, w, windows, truth=True)
-            item[f"peak_true_{unit}"] = tr["peak"]
-            item["recovery_true_s"] = tr["recovery_s"]
-        out.append(item)
-    return out, warnings
-
-
-def summary(
-    log: LogData,
-    window_s: Window = None,
-) -> dict[str, Any]:
+def summary(log: LogData, window_s: Window = None) -> dict[str, Any]:
     """The report as a JSON-ready dict (docs/log-format.md "Report"; module docstring).
 
     Parameters
@@ -626,50 +905,29 @@ def summary(
     ConfigError
         no rows selected (names the window)
     """
-    sel = select_rows(log, window_s)
-    if not sel.any():
-        if window_s is None:
-            raise ConfigError(
-                "no rows in mode 'mission'; pass a window (--window A:B) to choose rows", where=str(log.path)
-            )
-        lo, hi = window_s
-        raise ConfigError(
-            f"no flight rows in window {'' if lo is None else lo}:{'' if hi is None else hi}",
-            where=str(log.path),
-        )
-    t = log.t_s[sel]
-    rmse_m, avme_m, max_m = _axis_stats(position_errors(log), sel)
-    deg = math.degrees(1.0)
-    rmse_deg, avme_deg, max_deg = _axis_stats(attitude_errors(log), sel, deg)
-    out: dict[str, Any] = {
-        "log": str(log.path),
-        "selection": "mode=mission" if window_s is None else "window",
-        "window_s": [float(t[0]), float(t[-1])],
-        "n_samples": int(sel.sum()),
-        "duration_s": float(t[-1] - t[0]),
-        "rmse_m": rmse_m,
-        "avme_m": avme_m,
-        "max_error_m": max_m,
-        "rmse_true_m": None,
-        "avme_true_m": None,
-        "max_error_true_m": None,
-        "rmse_deg": rmse_deg,
-        "avme_deg": avme_deg,
-        "max_error_deg": max_deg,
-    }
-    if log.has_truth:
-        out["rmse_true_m"], out["avme_true_m"], out["max_error_true_m"] = _axis_stats(
-            position_errors(log, truth=True), sel
-        )
-        out["rmse_true_deg"], out["avme_true_deg"], out["max_error_true_deg"] = _axis_stats(
-            attitude_errors(log, truth=True), sel, deg
-        )
-    disturbances, warnings = disturbance_summary(log)
-    out["disturbances"] = disturbances
-    out["modes"] = mode_seconds(log)
-    out["log_duration_s"] = float(log.t_s[-1] - log.t_s[0])
-    meta = log.meta or {}
-    out["backend"] = meta.get("backend")
-    out["seed"] = meta.get("seed")
-    out["warnings"] = list(log.warnings) + warnings
-    return out
+    return summaries(log, [window_s])[window_s]
+
+
+def summarize_file(
+    path: str | Path, windows: Iterable[Window] = (None,)
+) -> tuple[dict[Window, dict[str, Any]], tuple[Event, ...]]:
+    """:func:`summaries` of a log file read as a stream (a CSV log is never in memory whole:
+    one chunk of :data:`SUMMARY_COLUMNS` at a time); also returns the log's events.
+
+    Raises the same ConfigErrors as :func:`load_log` and :func:`summary`."""
+    p = Path(path)
+    _check_path(p)
+    wins = list(dict.fromkeys(windows))
+    if p.suffix.lower() == ".ulg":
+        log = _load_ulog(p)
+        return summaries(log, wins), log.events
+    events = _load_events(events_path(p))
+    meta = _load_meta(meta_path(p))
+    warnings: list[str] = []
+    acc: Summarizer | None = None
+    for chunk in _csv_chunks(p, warnings, SUMMARY_COLUMNS, chunk_rows=CHUNK_ROWS):
+        if acc is None:
+            acc = Summarizer(p, chunk.keys(), wins, events)
+        acc.add(chunk)
+    assert acc is not None  # _csv_chunks raises on a log without rows
+    return {w: acc.result(w, meta=meta, warnings=warnings) for w in wins}, events

@@ -239,13 +239,11 @@ def judge(
 def evaluate_log(spec: Any, log_path: str) -> tuple[dict[str, Any] | None, list[str]]:
     """The report's summary of the flight plus the mission's expectations judged on it."""
     from flightstack.mission.expect import evaluate, windows_needed
-    from flightstack.report.metrics import load_log, summary
+    from flightstack.report.metrics import summarize_file
 
-    data = load_log(log_path)
-    summaries: dict[Any, dict[str, Any]] = {}
-    for w in windows_needed(spec.expect):
-        summaries[w] = summary(data, w)
-    main_summary = summaries.get(None) or summary(data, None)
-    summaries[None] = main_summary
-    events = [(e.t_s, e.event, e.detail) for e in data.events]
-    return main_summary, evaluate(spec.expect, summaries, events)
+    # One streaming pass over the log for every window the expectations name (memory does not
+    # grow with the flight's length).
+    windows = [None, *windows_needed(spec.expect)]
+    summaries, log_events = summarize_file(log_path, windows)
+    events = [(e.t_s, e.event, e.detail) for e in log_events]
+    return summaries[None], evaluate(spec.expect, summaries, events)

@@ -15,6 +15,7 @@ import pytest
 
 from flightstack.core.errors import ConfigError
 from flightstack.log.writer import FlightLog
+from flightstack.report import metrics
 from flightstack.report.metrics import load_log, summary
 
 TOL = 1e-9
@@ -420,3 +421,64 @@ def test_no_rows_selected_is_a_config_error(synthetic_log: Path) -> None:
     log = load_log(synthetic_log)
     with pytest.raises(ConfigError, match="no flight rows in window 200.0:300.0"):
         summary(log, (200.0, 300.0))
+
+
+def _approx_equal(a: object, b: object, where: str = "") -> None:
+    """Equal JSON-like structures, floats to 1e-9 relative (chunked sums round differently)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        assert list(a) == list(b), f"{where}: keys {list(a)} vs {list(b)}"
+        for k in a:
+            _approx_equal(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, list | tuple) and isinstance(b, list | tuple):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _approx_equal(x, y, f"{where}[{i}]")
+    elif isinstance(a, float) and isinstance(b, float):
+        assert math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12), f"{where}: {a!r} vs {b!r}"
+    else:
+        assert a == b, f"{where}: {a!r} vs {b!r}"
+
+
+@pytest.mark.parametrize("chunk_rows", [1, 7, 64, 100_000])
+def test_streamed_file_summary_equals_the_in_memory_one_at_any_chunk_size(
+    synthetic_log: Path, chunk_rows: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The post-flight evaluation reads the CSV as a stream of chunks (SUMMARY_COLUMNS only): every
+    # figure, disturbance recoveries and mode seconds included, must not depend on where the
+    # chunks break (moving averages and recovery scans carry across them).
+    windows = [None, (2.0, 9.0), (None, 5.0)]
+    full = load_log(synthetic_log)
+    expected = {w: summary(full, w) for w in windows}
+    monkeypatch.setattr(metrics, "CHUNK_ROWS", chunk_rows)
+    streamed, events = metrics.summarize_file(synthetic_log, windows)
+    assert events == full.events
+    for w in windows:
+        _approx_equal(streamed[w], expected[w], f"window {w}")
+    assert any(d["recovery_s"] for d in expected[None]["disturbances"]), "fixture must exercise recoveries"
+    # and the in-memory path chunked the same way
+    for w in windows:
+        _approx_equal(metrics.summaries(full, [w])[w], expected[w], f"in-memory window {w}")
+
+
+def test_column_subset_load(synthetic_log: Path) -> None:
+    full = load_log(synthetic_log)
+    part = load_log(synthetic_log, columns=metrics.SUMMARY_COLUMNS)
+    assert set(part.columns) == metrics.SUMMARY_COLUMNS & set(full.columns) < set(full.columns)
+    assert part.has_truth == full.has_truth
+    _approx_equal(summary(part), summary(full))
+
+
+def test_last_row_lasts_the_interval_before_it(tmp_path: Path) -> None:
+    rows = [(0.0, "takeoff"), (0.5, "mission"), (0.6, "mission"), (2.0, "land"), (2.25, "land")]
+    path = tmp_path / "modes.csv"
+    with FlightLog(path, truth=False, extra=False) as log:
+        for t, mode in rows:
+            row: dict[str, float | str | None] = {c: 0.0 for c in log.columns}
+            row["t_s"] = t
+            row["mode"] = mode
+            log.write_mapping(row)
+    modes = summary(load_log(path), (None, None))["modes"]
+    assert list(modes) == ["takeoff", "mission", "land"]
+    assert modes["takeoff"] == pytest.approx(0.5)
+    assert modes["mission"] == pytest.approx(1.5)
+    assert modes["land"] == pytest.approx(0.25 + 0.25)
