@@ -168,8 +168,7 @@ def bench_memory(quick: bool) -> dict[str, float]:
     out: dict[str, float] = {}
     for secs in lengths:
         code = (
-            "import resource\n"
-            "from flightstack.bench import _fly, _rss_mb\n"
+            "from flightstack.bench import _fly, _peak_rss_mb, _rss_mb\n"
             "marks = {}\n"
             f"end = {secs} - 0.5\n"
             "def hook(mt):\n"
@@ -177,7 +176,7 @@ def bench_memory(quick: bool) -> dict[str, float]:
             "    if abs(mt - end) < 0.005: marks['at_end'] = _rss_mb()\n"
             f"mission = {str(MISSION_DIR / 'examples' / 'long_hover.yaml')!r}\n"
             f"wall,res=_fly(mission, seconds={secs}, hooks={{'position_tick': hook}})\n"
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss/1024.0, res.log_bytes, res.sim_s,"
+            "print(_peak_rss_mb(), res.log_bytes, res.sim_s,"
             " marks.get('at_10s', 0.0), marks.get('at_end', 0.0))\n"
         )
         proc = subprocess.run(
@@ -197,6 +196,23 @@ def bench_memory(quick: bool) -> dict[str, float]:
     out["peak_growth_mb"] = out[f"peak_rss_mb_{long_}"] - out[f"peak_rss_mb_{short}"]
     out["in_flight_growth_mb"] = out[f"rss_in_flight_end_mb_{long_}"] - out[f"rss_in_flight_10s_mb_{long_}"]
     return out
+
+
+def _peak_rss_mb() -> float:
+    """Peak resident set size of this process [MB]: Linux ``VmHWM``, the high-water mark of this
+    process's own address space. Not ``getrusage().ru_maxrss``: across ``exec`` Linux carries the
+    parent's high-water mark into it, so a small child of a large bench process reported the
+    parent's size (measured: 169 MB for a child using 15 MB)."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    import resource  # not Linux: the best available, with the caveat above
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def _rss_mb() -> float:
@@ -379,7 +395,7 @@ def render_table(r: dict[str, Any]) -> str:
             "  peak growth, short -> long flight",
             _fmt((d["memory"] or {}).get("peak_growth_mb"), " MB"),
             "",
-            "post-flight report holds the log's summary columns",
+            "post-flight report streams the log",
         ),
         ("log bytes per flight minute", _fmt(r["log_bytes_per_min"]), "", ""),
     ]
