@@ -397,10 +397,20 @@ class AsctecBackend:
         self.commands_invalid = 0
         self.command_timeouts = 0
         self.overrides = 0
+        # (time, kind, detail) of link and authority changes; the runtime copies them into the
+        # flight's event log through ``on_event`` (called on the event loop)
+        self.events: list[tuple[float, str, str]] = []
+        self.on_event: Callable[[str, str], None] | None = None
 
     # ------------------------------------------------------------------ helpers
     def _now(self) -> float:
         return self._clock()
+
+    def _event(self, kind: str, detail: str, level: int = logging.INFO) -> None:
+        self.events.append((self._now(), kind, detail))
+        log.log(level, "AscTec %s: %s", kind, detail)
+        if self.on_event is not None:
+            self.on_event(kind, detail)
 
     @property
     def _parser_stats(self) -> ll.ParserStats:
@@ -446,7 +456,7 @@ class AsctecBackend:
             raise
         self._connected = True
         self._publish_link(self._now(), force=True)
-        log.info("AscTec %s connected on %s at %d baud", self.mode.upper(), self.port, self.baud)
+        self._event("asctec_connected", f"{self.mode.upper()} on {self.port} at {self.baud} baud")
 
     def _on_link_error_threadsafe(self, loop: asyncio.AbstractEventLoop) -> Callable[[str], None]:
         def report(msg: str) -> None:
@@ -556,7 +566,7 @@ class AsctecBackend:
     def _on_link_error(self, msg: str) -> None:
         if self._link_error is None and not self._closed:
             self._link_error = msg
-            log.warning("AscTec link error: %s", msg)
+            self._event("asctec_link_error", msg, logging.WARNING)
 
     async def close(self) -> None:
         """Release control, stop the threads, close the port. Idempotent and bounded."""
@@ -599,9 +609,8 @@ class AsctecBackend:
         self._latched = False
         self._latch_reason = ""
         if self.thrust_map.apply():
-            log.info(
-                "AscTec: hover thrust command %.0f learned in the last flight", self.thrust_map.hover_cmd
-            )
+            learned = f"command {self.thrust_map.hover_cmd:.0f} learned in the last flight"
+            self._event("asctec_hover_thrust", learned)
         await self._motor_sequence(start=True)
 
     async def disarm(self) -> None:
@@ -748,7 +757,7 @@ class AsctecBackend:
                 if self._emergency or not self._rc_present
                 else "pilot override: serial-enable switch off"
             )
-            log.warning("AscTec: %s; commands stopped", reason)
+            self._event("asctec_override", f"{reason}; commands stopped", logging.WARNING)
             self._latch(reason, now)
         self._vehicle_allows = allows
 
@@ -758,7 +767,11 @@ class AsctecBackend:
         if now - self._cmd_t_s > self.p.command_timeout_s:
             if self._commanding:
                 self.command_timeouts += 1
-                log.warning("AscTec: no attitude command for %.2f s, released to the RC", now - self._cmd_t_s)
+                self._event(
+                    "asctec_command_timeout",
+                    f"no attitude command for {now - self._cmd_t_s:.2f} s, released to the RC",
+                    logging.WARNING,
+                )
             return False
         return True
 

@@ -168,8 +168,21 @@ class Flight:
             log.info("%.2f %s %s", t_s, name, detail)
 
     # ------------------------------------------------------------------ main
+    def _take_backend_events(self) -> None:
+        """Copy the backend's own events (PX4: connection, arming, mode changes, parameter checks,
+        watchdog trips, link loss) into the flight's event log: first those it recorded while
+        connecting, then each as it happens. A backend offers this with an ``on_event``
+        attribute (called on the event loop); the others have none."""
+        if not hasattr(self.backend, "on_event") or self.backend.on_event is not None:
+            return
+        t = self._t_rel()
+        for _t, kind, detail in list(getattr(self.backend, "events", ())):
+            self.event(t, kind, detail)
+        self.backend.on_event = lambda kind, detail: self.event(self._t_rel(), kind, detail)
+
     async def run(self) -> FlightOutcome:
         loop = asyncio.get_running_loop()
+        self._take_backend_events()
         installed: list[signal.Signals] = []
         handlers: list[tuple[signal.Signals, Callable[[], None]]] = [
             (signal.SIGINT, self._on_signal),

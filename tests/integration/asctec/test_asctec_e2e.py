@@ -188,6 +188,10 @@ def test_serial_enable_off_mid_flight_shows_manual(tmp_path):
     assert not [x for x in rows if 7.3 <= float(x["t_s"]) <= 9.5 and x["mode"] == "mission"]
     ev = _events(log)
     assert any("manual" in e["detail"] for e in ev if e["event"] == "mode")
+    # the backend's own events reach the flight's event log
+    assert any(e["event"] == "asctec_connected" and "LL" in e["detail"] for e in ev), ev
+    over = [float(e["t_s"]) for e in ev if e["event"] == "asctec_override" and "serial-enable" in e["detail"]]
+    assert over and 6.8 <= over[0] <= 7.3, ev
 
 
 @pytest.mark.slow

@@ -124,7 +124,13 @@ def fly_and_compare(tmp: Path, mission: str, window: str, max_duration_s: float 
         for ref in ("sim", "sim_attitude"):
             limit = max(RATIO * got[ref][axis], FLOOR_M)
             assert got["px4"][axis] <= limit, f"{axis}: px4 {got['px4'][axis]:.4f} m > {limit:.4f} m ({ref})"
-    assert any("mode,armed->takeoff" in e for e in events(px4_log))
+    ev = events(px4_log)
+    assert any("mode,armed->takeoff" in e for e in ev)
+    # the PX4 backend's own events reach the flight's event log, in time order
+    assert any(",px4_connected," in e for e in ev), "\n".join(ev)
+    assert any(",px4_vehicle_armed," in e for e in ev), "\n".join(ev)
+    times = [float(e.split(",", 1)[0]) for e in ev[1:]]
+    assert times == sorted(times)
     return {"px4": px4, "px4_log": px4_log, "sim": sim, "sim_attitude": simatt, "rmse": got}
 
 
