@@ -2,18 +2,30 @@
 
 - ``sim``                  in-process simulator, stack's UDE attitude loop + mixer (motor level)
 - ``sim:attitude``         in-process simulator with its PX4-like attitude loop (attitude level)
-- ``px4:<mavsdk url>``     PX4 offboard through MAVSDK, e.g. ``px4:udpin://0.0.0.0:14540``
+- ``px4:<mavsdk url>[?position=companion|vehicle&watchdog_timeout_s=S&link_timeout_s=S]``
+  PX4 offboard through MAVSDK, e.g. ``px4:udpin://0.0.0.0:14540``
 - ``asctec:<port>[?mode=ll|hl&baud=N]``  AscTec serial, e.g. ``asctec:/dev/ttyUSB0``
+
+An option a backend does not know is an error (a misspelt option must not fly on a default).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from urllib.parse import parse_qs
 
 from flightstack.core.errors import ConfigError
 
 BACKEND_KINDS = ("sim", "px4", "asctec")
+OPTIONS = {
+    "sim": (),
+    "px4": ("position", "watchdog_timeout_s", "link_timeout_s"),
+    "asctec": ("mode", "baud"),
+}
+# Bounds of the PX4 timeouts (s): below ~2 setpoint periods the watchdog trips on scheduling
+# jitter; beyond 2 s a stalled loop flies its last setpoint too long for a safety pilot.
+PX4_TIMEOUT_RANGE_S = (0.05, 2.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -40,7 +52,11 @@ def parse_backend_uri(uri: str) -> BackendUri:
             where="--backend",
         )
     target, _, query = rest.partition("?")
-    opts = {k: v[-1] for k, v in parse_qs(query).items()} if query else {}
+    opts = {k: v[-1] for k, v in parse_qs(query, keep_blank_values=True).items()} if query else {}
+    unknown = sorted(set(opts) - set(OPTIONS[kind]))
+    if unknown:
+        known = ", ".join(OPTIONS[kind]) or "none"
+        raise ConfigError(f"unknown {kind} backend option {unknown[0]!r} (known: {known})", "--backend")
     if kind == "sim":
         if target not in ("", "motor", "attitude"):
             raise ConfigError(f"sim backend level must be 'motor' or 'attitude', not {target!r}", "--backend")
@@ -49,6 +65,22 @@ def parse_backend_uri(uri: str) -> BackendUri:
             raise ConfigError(
                 f"px4 backend needs a MAVSDK url like udpin://0.0.0.0:14540, got {target!r}", "--backend"
             )
+        if opts.get("position", "companion") not in ("companion", "vehicle"):
+            raise ConfigError(
+                f"px4 position source must be companion or vehicle, not {opts['position']!r}", "--backend"
+            )
+        lo, hi = PX4_TIMEOUT_RANGE_S
+        for name in ("watchdog_timeout_s", "link_timeout_s"):
+            if name in opts:
+                try:
+                    v = float(opts[name])
+                except ValueError:
+                    v = math.nan
+                if not lo <= v <= hi:
+                    raise ConfigError(
+                        f"px4 {name} must be a number of seconds in [{lo}, {hi}], not {opts[name]!r}",
+                        "--backend",
+                    )
     elif kind == "asctec":
         if not target:
             raise ConfigError("asctec backend needs a serial port, e.g. asctec:/dev/ttyUSB0", "--backend")

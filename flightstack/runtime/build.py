@@ -205,12 +205,14 @@ def open_hardware_backend(uri: BackendUri, mass_kg: float) -> Any:
     if uri.kind == "px4":
         from drivers.px4_backend import Px4Backend
 
-        position_source = uri.options.get("position", "companion")
-        if position_source not in ("companion", "vehicle"):
-            raise ConfigError(
-                f"px4 position source must be companion or vehicle, not {position_source!r}", "--backend"
-            )
-        return Px4Backend(uri.target, position_source=position_source, mass_kg=mass_kg)
+        opts = uri.options  # validated by parse_backend_uri
+        # only the timeouts the URI names: the others keep Px4Backend's defaults
+        timeouts: dict[str, Any] = {
+            k: float(opts[k]) for k in ("watchdog_timeout_s", "link_timeout_s") if k in opts
+        }
+        return Px4Backend(
+            uri.target, position_source=opts.get("position", "companion"), mass_kg=mass_kg, **timeouts
+        )
     if uri.kind == "asctec":
         from drivers.asctec_backend import AsctecBackend
 
