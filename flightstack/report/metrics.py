@@ -305,15 +305,13 @@ def _check_path(p: Path) -> None:
         raise ConfigError("not a file", where=str(p))
 
 
-def load_log(path: str | Path, *, columns: Iterable[str] | None = None) -> LogData:
+def load_log(path: str | Path) -> LogData:
     """Read a flight log (CSV, or ULog ``.ulg`` written by flightstack) and its sidecars.
 
     Parameters
     ----------
     path : str | Path
         the CSV log; ``LOG.events.csv`` and ``LOG.meta.json`` beside it are read if present
-    columns : iterable of str, optional
-        load only these columns of a CSV log (``t_s`` always); default: all, each checked
 
     Raises
     ------
@@ -327,8 +325,7 @@ def load_log(path: str | Path, *, columns: Iterable[str] | None = None) -> LogDa
     if p.suffix.lower() == ".ulg":
         return _load_ulog(p)
     warnings: list[str] = []
-    only = None if columns is None else frozenset(columns) | {"t_s"}
-    (cols,) = tuple(_csv_chunks(p, warnings, only, chunk_rows=None))
+    (cols,) = tuple(_csv_chunks(p, warnings, None, chunk_rows=None))
     return LogData(
         path=p,
         columns=cols,
@@ -446,14 +443,20 @@ class _Chunk:
             self.pos_true = {a: cols[f"{a}_true_m"] - cols[f"{a}_ref_m"] for a in POSITION_AXES}
             self.att_true = _attitude_errors(cols, "_true_rad")
 
-    def axis_error(self, axis: str, truth: bool) -> tuple[FloatArray, float]:
-        """Error series for a disturbance axis and the factor to its report unit (m, or deg for yaw)."""
+    def axis_error(self, axis: str, truth: bool) -> FloatArray:
+        """Error series for a disturbance axis: position (m), horizontal distance for ``xy``,
+        else yaw (rad)."""
         pos = self.pos_true if truth else self.pos
         if axis in POSITION_AXES:
-            return pos[axis], 1.0
+            return pos[axis]
         if axis == "xy":
-            return np.hypot(pos["x"], pos["y"]), 1.0
-        return (self.att_true if truth else self.att)["yaw"], math.degrees(1.0)
+            return np.asarray(np.hypot(pos["x"], pos["y"]), dtype=np.float64)
+        return (self.att_true if truth else self.att)["yaw"]
+
+
+def _axis_scale(axis: str) -> float:
+    """Factor from :meth:`_Chunk.axis_error`'s unit to the report's (m, or deg for yaw)."""
+    return 1.0 if axis in POSITION_AXES or axis == "xy" else math.degrees(1.0)
 
 
 def _attitude_errors(cols: Mapping[str, np.ndarray], suffix: str) -> dict[str, FloatArray]:
@@ -654,11 +657,10 @@ class _DisturbanceTrack:
             if self.has_ma and w.end_s is not None
             else None
         )
-        self.scale = 1.0
+        self.scale = _axis_scale(w.axis)
 
-    def add(self, t: FloatArray, e: FloatArray, scale: float, ma: FloatArray | None) -> None:
+    def add(self, t: FloatArray, e: FloatArray, ma: FloatArray | None) -> None:
         w = self.w
-        self.scale = scale
         self.peak.add(e[_in_span(t, w.start_s, self.peak_hi, hi_inclusive=True)])
         self.on_peak.add(e[_in_span(t, w.start_s, w.end_s, hi_inclusive=False)])
         if self.off_peak is not None and w.end_s is not None:
@@ -722,10 +724,13 @@ class Summarizer:
             for w in self.dwindows
         ]
         self.mas: dict[tuple[str, bool], _MovingAbsMean] = {}
+        self.series_keys: set[tuple[str, bool]] = set()
         for est, tru in self.tracks:
             for tr in (est, tru):
-                if tr is not None and tr.has_ma:
-                    self.mas.setdefault((tr.w.axis, tr.truth), _MovingAbsMean())
+                if tr is not None:
+                    self.series_keys.add((tr.w.axis, tr.truth))
+                    if tr.has_ma:
+                        self.mas.setdefault((tr.w.axis, tr.truth), _MovingAbsMean())
 
     def add(self, cols: Mapping[str, np.ndarray]) -> None:
         """Feed the next rows (in log order), one array per column."""
@@ -740,12 +745,13 @@ class Summarizer:
         for ws in self.windows.values():
             ws.add(c)
         self.modes.add(c.t, c.mode)
-        ma = {key: m.add(c.t, c.axis_error(*key)[0]) for key, m in self.mas.items()}
+        series = {key: c.axis_error(*key) for key in self.series_keys}
+        ma = {key: m.add(c.t, series[key]) for key, m in self.mas.items()}
         for est, tru in self.tracks:
             for tr in (est, tru):
                 if tr is not None:
-                    e, scale = c.axis_error(tr.w.axis, tr.truth)
-                    tr.add(c.t, e, scale, ma.get((tr.w.axis, tr.truth)))
+                    key = (tr.w.axis, tr.truth)
+                    tr.add(c.t, series[key], ma.get(key))
 
     @property
     def has_truth(self) -> bool:

@@ -460,14 +460,6 @@ def test_streamed_file_summary_equals_the_in_memory_one_at_any_chunk_size(
         _approx_equal(metrics.summaries(full, [w])[w], expected[w], f"in-memory window {w}")
 
 
-def test_column_subset_load(synthetic_log: Path) -> None:
-    full = load_log(synthetic_log)
-    part = load_log(synthetic_log, columns=metrics.SUMMARY_COLUMNS)
-    assert set(part.columns) == metrics.SUMMARY_COLUMNS & set(full.columns) < set(full.columns)
-    assert part.has_truth == full.has_truth
-    _approx_equal(summary(part), summary(full))
-
-
 def test_last_row_lasts_the_interval_before_it(tmp_path: Path) -> None:
     rows = [(0.0, "takeoff"), (0.5, "mission"), (0.6, "mission"), (2.0, "land"), (2.25, "land")]
     path = tmp_path / "modes.csv"
