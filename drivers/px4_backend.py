@@ -619,6 +619,19 @@ class Px4Backend:
             await self._offboard.set_attitude(idle)
             await asyncio.sleep(max(0.0, min(1.0 / PRESTREAM_RATE_HZ, end - time.monotonic())))
 
+    async def _arm_disarm_call(self, command: str, coro: Any) -> float:
+        """Run MAVSDK's arm or disarm; a refusal or timeout raises CommandRejected with the
+        vehicle's own answer. Returns the time the command went out (for later refusals)."""
+        since = time.monotonic()
+        mav_cmd = mavlink2.MAV_CMD_COMPONENT_ARM_DISARM
+        try:
+            await self._mavsdk_call(coro)
+        except ActionError as exc:
+            raise await self._rejected(command, mav_cmd, since, exc.result.name) from exc
+        except TimeoutError as exc:
+            raise await self._rejected(command, mav_cmd, since, "TIMEOUT") from exc
+        return since
+
     async def _mavsdk_call(self, coro: Any) -> Any:
         """Await one blocking MAVSDK call, giving up after ``command_timeout_s``.
 
@@ -716,17 +729,7 @@ class Px4Backend:
             await self._prestream(self._idle_attitude(0.0))
             if link.state.mode is not Px4Mode.OFFBOARD:
                 await self._start_offboard(link)
-            since = time.monotonic()
-            try:
-                await self._mavsdk_call(self._action.arm())
-            except ActionError as exc:
-                raise await self._rejected(
-                    "arm", mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, since, exc.result.name
-                ) from exc
-            except TimeoutError as exc:
-                raise await self._rejected(
-                    "arm", mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, since, "TIMEOUT"
-                ) from exc
+            since = await self._arm_disarm_call("arm", self._action.arm())
             ok = await self._wait_state(
                 link, lambda s: s.armed and s.mode is Px4Mode.OFFBOARD, self.confirm_timeout_s
             )
@@ -763,17 +766,7 @@ class Px4Backend:
         if not link.state.armed:
             link.close_gate("disarmed")
             return
-        since = time.monotonic()
-        try:
-            await self._mavsdk_call(self._action.disarm())
-        except ActionError as exc:
-            raise await self._rejected(
-                "disarm", mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, since, exc.result.name
-            ) from exc
-        except TimeoutError as exc:
-            raise await self._rejected(
-                "disarm", mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, since, "TIMEOUT"
-            ) from exc
+        since = await self._arm_disarm_call("disarm", self._action.disarm())
         if not await self._wait_state(link, lambda s: not s.armed, self.confirm_timeout_s):
             raise await self._rejected(
                 "disarm", mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, since, "ACCEPTED", "heartbeat still armed"

@@ -52,7 +52,7 @@ import threading
 import time
 import tty
 from collections import deque
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -63,6 +63,7 @@ from drivers import asctec_ll as ll
 from flightstack.core.errors import ConfigError
 from flightstack.core.types import FlowSample, ImuSample, RangeSample
 from sim_backend.config import SimConfig, default_sim_config
+from sim_backend.process import run_with_signals
 from sim_backend.sim import Simulation
 
 log = logging.getLogger(__name__)
@@ -157,6 +158,23 @@ def normalize_pilot_script(script: Iterable[Any] | None) -> tuple[PilotStep, ...
             sticks = (c[0], c[1], c[2], thr)
         steps.append(PilotStep(t_s, kind, sticks))
     return tuple(sorted(steps, key=lambda s: s.t_s))
+
+
+def _imu_fields(imu: ImuSample, tr: Any) -> dict[str, float]:
+    """An IMU sample (+ the truth's height) as the keyword fields both wire formats pack."""
+    return {
+        "roll_rad": imu.roll_rad,
+        "pitch_rad": imu.pitch_rad,
+        "yaw_rad": imu.yaw_rad,
+        "rate_x_rad_s": imu.rate_x_rad_s,
+        "rate_y_rad_s": imu.rate_y_rad_s,
+        "rate_z_rad_s": imu.rate_z_rad_s,
+        "acc_x_m_s2": imu.acc_x_m_s2,
+        "acc_y_m_s2": imu.acc_y_m_s2,
+        "acc_z_m_s2": imu.acc_z_m_s2,
+        "height_m": -tr.pos_ned_m[2],
+        "dheight_m_s": -tr.vel_ned_m_s[2],
+    }
 
 
 def _wrap(a: float) -> float:
@@ -632,19 +650,7 @@ class AsctecVehicle:
                     acc_y_m_s2=0.0,
                     acc_z_m_s2=-G_M_S2,
                 )
-            return ll.pack_imu_calcdata(
-                roll_rad=imu.roll_rad,
-                pitch_rad=imu.pitch_rad,
-                yaw_rad=imu.yaw_rad,
-                rate_x_rad_s=imu.rate_x_rad_s,
-                rate_y_rad_s=imu.rate_y_rad_s,
-                rate_z_rad_s=imu.rate_z_rad_s,
-                acc_x_m_s2=imu.acc_x_m_s2,
-                acc_y_m_s2=imu.acc_y_m_s2,
-                acc_z_m_s2=imu.acc_z_m_s2,
-                height_m=-tr.pos_ned_m[2],
-                dheight_m_s=-tr.vel_ned_m_s[2],
-            )
+            return ll.pack_imu_calcdata(**_imu_fields(imu, tr))
         if pd == ll.PD_RCDATA:
             return ll.pack_rc_data(self._rc_channels(), self.rc_present)
         if pd == ll.PD_CTRLOUT:
@@ -960,20 +966,7 @@ class AsctecVehicle:
                 port.send(
                     hl.encode_device_packet(
                         hl.HLI_PACKET_ID_IMU,
-                        hl.pack_imu(
-                            timestamp_us=ts,
-                            roll_rad=imu.roll_rad,
-                            pitch_rad=imu.pitch_rad,
-                            yaw_rad=imu.yaw_rad,
-                            rate_x_rad_s=imu.rate_x_rad_s,
-                            rate_y_rad_s=imu.rate_y_rad_s,
-                            rate_z_rad_s=imu.rate_z_rad_s,
-                            acc_x_m_s2=imu.acc_x_m_s2,
-                            acc_y_m_s2=imu.acc_y_m_s2,
-                            acc_z_m_s2=imu.acc_z_m_s2,
-                            height_m=-tr.pos_ned_m[2],
-                            dheight_m_s=-tr.vel_ned_m_s[2],
-                        ),
+                        hl.pack_imu(timestamp_us=ts, **_imu_fields(imu, tr)),
                     )
                 )
         if sub.rc_ms and now >= self._next_rc_s:
@@ -1064,20 +1057,14 @@ def run_asctec_vehicle(
     if port is None:
         sys.stdout.write(path + "\n")
         sys.stdout.flush()
-    installed: list[tuple[int, Any]] = []
-    if threading.current_thread() is threading.main_thread():
-        handlers: dict[int, Callable[[int, Any], None]] = {
-            signal.SIGINT: lambda *_: veh.stop(),
-            signal.SIGTERM: lambda *_: veh.stop(),
-            signal.SIGUSR1: lambda *_: veh.request("serial_enable_toggle"),
-        }
-        for sig, h in handlers.items():
-            installed.append((sig, signal.signal(sig, h)))
-    try:
-        return veh.run()
-    finally:
-        for sig, old in installed:
-            signal.signal(sig, old)
+    return run_with_signals(
+        veh.run,
+        {
+            signal.SIGINT: veh.stop,
+            signal.SIGTERM: veh.stop,
+            signal.SIGUSR1: lambda: veh.request("serial_enable_toggle"),
+        },
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -52,7 +52,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -70,6 +70,7 @@ from drivers.px4_params import (
 )
 from drivers.px4_watchdog import mavlink2, open_mavlink
 from flightstack.core.errors import BackendUnreachable, ConfigError
+from sim_backend.process import run_with_signals
 
 log = logging.getLogger(__name__)
 
@@ -1529,21 +1530,15 @@ def run_mavlink_vehicle(
         signing_key=signing_key,
         preflight_failure=preflight_failure,
     )
-    installed: list[tuple[int, Any]] = []
-    if threading.current_thread() is threading.main_thread():
-        handlers: dict[int, Callable[[int, Any], None]] = {
-            signal.SIGINT: lambda *_: veh.stop(),
-            signal.SIGTERM: lambda *_: veh.stop(),
-            signal.SIGUSR1: lambda *_: veh.pilot_request("take_over"),
-            signal.SIGUSR2: lambda *_: veh.pilot_request("release"),
-        }
-        for sig, h in handlers.items():
-            installed.append((sig, signal.signal(sig, h)))
-    try:
-        return veh.run()
-    finally:
-        for sig, old in installed:
-            signal.signal(sig, old)
+    return run_with_signals(
+        veh.run,
+        {
+            signal.SIGINT: veh.stop,
+            signal.SIGTERM: veh.stop,
+            signal.SIGUSR1: lambda: veh.pilot_request("take_over"),
+            signal.SIGUSR2: lambda: veh.pilot_request("release"),
+        },
+    )
 
 
 def _parse_params(items: Sequence[str]) -> dict[str, float]:
