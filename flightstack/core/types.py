@@ -111,6 +111,9 @@ class LinkStatus:
     ``autonomy_accepted``: the vehicle is in the state where it flies our commands (PX4 in
     OFFBOARD, AscTec serial control enabled, sim not overridden).
     ``vehicle_mode``: the vehicle's own mode name, for logs.
+    ``landed_state``: the vehicle's own land detector where it has one (PX4
+    EXTENDED_SYS_STATE.landed_state): one of :data:`LANDED_STATES`; ``""`` when the vehicle
+    reports none (the stack's land detector then decides alone).
     """
 
     timestamp_s: float
@@ -120,6 +123,11 @@ class LinkStatus:
     vehicle_mode: str = ""
     emergency: bool = False
     detail: str = ""
+    landed_state: str = ""
+
+
+#: Values of ``LinkStatus.landed_state`` (PX4's MAV_LANDED_STATE names, lower case); "" = unknown.
+LANDED_STATES: tuple[str, ...] = ("", "on_ground", "in_air", "takeoff", "landing")
 
 
 @dataclass(frozen=True, slots=True)

@@ -410,10 +410,14 @@ class Supervisor:
         mission_ok: bool,
         mission_inside_fence: bool,
         backend_has_rc: bool,
+        uses_companion_estimate: bool = True,
     ) -> list[str]:
         """Names of the failed pre-arm checks (empty: ready to arm). See :meth:`prearm_failures`."""
         return [
-            name for name, _ in self.prearm_failures(inputs, mission_ok, mission_inside_fence, backend_has_rc)
+            name
+            for name, _ in self.prearm_failures(
+                inputs, mission_ok, mission_inside_fence, backend_has_rc, uses_companion_estimate
+            )
         ]
 
     def prearm_failures(
@@ -422,14 +426,24 @@ class Supervisor:
         mission_ok: bool,
         mission_inside_fence: bool,
         backend_has_rc: bool,
+        uses_companion_estimate: bool = True,
     ) -> list[tuple[str, str]]:
         """Failed pre-arm checks as ``(name, detail)``; empty means ready to arm.
 
+        ``backend_has_rc`` False skips the pilot checks (``rc: optional``);
+        ``uses_companion_estimate`` False (PX4 ``position=vehicle``: the vehicle's own estimate is
+        flown) skips the flow and sonar freshness checks, which only the companion estimator needs.
         A pass is remembered: :meth:`handle` accepts ARM only within ``prearm_valid_s`` of it.
         Never raises; unreadable inputs give ``("inputs_valid", ...)``.
         """
         try:
-            failed = self._prearm(inputs, bool(mission_ok), bool(mission_inside_fence), bool(backend_has_rc))
+            failed = self._prearm(
+                inputs,
+                bool(mission_ok),
+                bool(mission_inside_fence),
+                bool(backend_has_rc),
+                bool(uses_companion_estimate),
+            )
         except _BAD_INPUT as exc:
             self.input_errors += 1
             failed = [("inputs_valid", f"unreadable supervisor input: {type(exc).__name__}")]
@@ -676,7 +690,12 @@ class Supervisor:
     # ------------------------------------------------------------------ pre-arm
 
     def _prearm(
-        self, i: SupervisorInputs, mission_ok: bool, mission_inside_fence: bool, backend_has_rc: bool
+        self,
+        i: SupervisorInputs,
+        mission_ok: bool,
+        mission_inside_fence: bool,
+        backend_has_rc: bool,
+        uses_companion_estimate: bool = True,
     ) -> list[tuple[str, str]]:
         p = self._p
         now = self._advance(i.now_s)
@@ -689,12 +708,14 @@ class Supervisor:
             failed.append(("on_ground", "the vehicle is not on the ground"))
         if not (i.imu_age_s <= p.imu_timeout_s):
             failed.append(("imu_fresh", f"last IMU sample {i.imu_age_s:.3f} s old"))
-        if not (i.flow_age_s <= p.flow_timeout_s):
+        if not uses_companion_estimate:
+            pass  # the vehicle's own estimate is flown: flow and sonar are not the stack's inputs
+        elif not (i.flow_age_s <= p.flow_timeout_s):
             failed.append(("flow_fresh", f"last flow sample {i.flow_age_s:.3f} s old"))
         elif not (i.flow_quality >= p.prearm_min_flow_quality):
             failed.append(("flow_quality", f"flow quality {i.flow_quality} < {p.prearm_min_flow_quality:g}"))
         # any sonar reading counts: below the minimum range is what it reads on the ground
-        if not (i.range_age_s <= p.range_timeout_s):
+        if uses_companion_estimate and not (i.range_age_s <= p.range_timeout_s):
             failed.append(("sonar_fresh", f"last sonar sample {i.range_age_s:.3f} s old"))
         est = i.estimate
         if est is None:
