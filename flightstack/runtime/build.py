@@ -183,12 +183,19 @@ def build_components(spec: Any, uri: BackendUri) -> Components:
     return Components(spec, uri)
 
 
-def open_backend(spec: Any, uri: BackendUri, *, seed: int, realtime: bool) -> Any:
+def open_backend(
+    spec: Any, uri: BackendUri, *, seed: int, realtime: bool, sim_config_hook: Any | None = None
+) -> Any:
+    """``sim_config_hook``: optional ``SimConfig -> SimConfig`` applied to the simulator's
+    configuration (campaigns vary simulator settings no mission key names; ignored by hardware)."""
     if uri.kind == "sim":
         from sim_backend.backend import FaultWindow, PilotAction, SimBackend
 
         level = CommandLevel.ATTITUDE if uri.target == "attitude" else CommandLevel.MOTOR
-        b = SimBackend(sim_config(spec), seed=seed, command_level=level, realtime=realtime)
+        cfg = sim_config(spec)
+        if sim_config_hook is not None:
+            cfg = sim_config_hook(cfg)
+        b = SimBackend(cfg, seed=seed, command_level=level, realtime=realtime)
         b.load_script(
             tuple(
                 PilotAction(p.t_s, p.action, p.roll_norm, p.pitch_norm, p.yaw_norm, p.throttle_norm)

@@ -112,12 +112,19 @@ def fly_mission(
     max_duration_s: float | None = None,
     status: bool = False,
     test_hooks: dict[str, Any] | None = None,
+    sim_config_hook: Any | None = None,
+    backend_out: list[Any] | None = None,
 ) -> FlightResult:
+    """Fly ``spec`` and judge it. ``sim_config_hook`` (``SimConfig -> SimConfig``) adjusts the
+    simulator's configuration (``flightstack sweep``); ``backend_out``, when given, receives the
+    backend so a campaign's report can read what the simulator recorded after the flight."""
     from flightstack.log.writer import FlightLog, sha256_file
     from flightstack.runtime.build import build_components, open_backend, open_flow_source
 
     components = build_components(spec, uri)
-    backend = open_backend(spec, uri, seed=seed, realtime=realtime)
+    backend = open_backend(spec, uri, seed=seed, realtime=realtime, sim_config_hook=sim_config_hook)
+    if backend_out is not None:
+        backend_out.append(backend)
     flow_source = open_flow_source(flow_url) if flow_url else None
     has_truth = backend.truth() is not None
     logw = FlightLog(log_path, truth=has_truth, ulog_path=log_path.with_suffix(".ulg") if ulog else None)
