@@ -4,8 +4,14 @@ A mission file is plain data. This module reads it without ever building a Pytho
 a tag, with bounds on everything an attacker (or an accident) could make large:
 
 - file size, checked on the bytes before parsing (``MAX_FILE_BYTES``);
+- the number of nodes (values, lists, mappings) in the document (``MAX_NODES``), counted on
+  the parser's event stream before any node object is built (libyaml's C parser when PyYAML
+  has it: a 1 MiB file of tiny mappings is refused in a fraction of a second), and again while
+  composing;
 - alias uses (``MAX_ALIAS_USES``) and the size the document expands to when aliases are
   followed (``MAX_EXPANDED_NODES``), which together stop "billion laughs" alias bombs;
+- integers: at most ``MAX_INT_DIGITS`` digits (no mission number needs more; Python refuses
+  to convert more than 4300 and a float overflows above 309);
 - nesting depth (``MAX_DEPTH``) and recursive aliases;
 - tags: only the core YAML scalars, sequences and mappings; ``!!python/object``, ``!!binary``,
   timestamps, sets and custom ``!tags`` are errors.
@@ -33,6 +39,8 @@ from flightstack.core.errors import ConfigError
 MAX_FILE_BYTES = 1 << 20  # 1 MiB: a mission is a few kilobytes
 MAX_ALIAS_USES = 100  # anchors are handy for repeated segments; a hundred uses is plenty
 MAX_EXPANDED_NODES = 100_000  # nodes visited with aliases followed
+MAX_NODES = MAX_EXPANDED_NODES  # nodes in the document itself (aliases not followed)
+MAX_INT_DIGITS = 30  # the largest integer a mission holds is a seed below 2**63 (19 digits)
 MAX_DEPTH = 64
 
 _CORE = "tag:yaml.org,2002:"
@@ -64,20 +72,91 @@ class _LimitExceeded(Exception):
         self.problem = problem
 
 
+def _too_many_nodes() -> str:
+    return (
+        f"the document has more than {MAX_NODES} nodes (values, lists and mappings); "
+        "a mission has a few thousand at most"
+    )
+
+
 class MissionLoader(yaml.SafeLoader):
-    """SafeLoader that counts alias uses while composing (nodes keep their start marks)."""
+    """SafeLoader that counts nodes and alias uses while composing (nodes keep their start
+    marks)."""
 
     def __init__(self, stream: str) -> None:
         super().__init__(stream)
         self.alias_uses = 0
+        self.nodes = 0
 
     def compose_node(self, parent: Any, index: Any) -> Any:  # PyYAML hook
+        self.nodes += 1
+        if self.nodes > MAX_NODES:
+            raise _LimitExceeded(self.peek_event().start_mark, _too_many_nodes())
         if self.check_event(yaml.AliasEvent):
             self.alias_uses += 1
             if self.alias_uses > MAX_ALIAS_USES:
                 mark = self.peek_event().start_mark
                 raise _LimitExceeded(mark, f"more than {MAX_ALIAS_USES} alias uses (alias bomb?)")
         return super().compose_node(parent, index)
+
+
+_NODE_EVENTS = (yaml.ScalarEvent, yaml.SequenceStartEvent, yaml.MappingStartEvent, yaml.AliasEvent)
+_END_EVENTS = (yaml.SequenceEndEvent, yaml.MappingEndEvent)
+
+
+def _count_nodes(name: str, text: str) -> None:
+    """Refuse a document with more than ``MAX_NODES`` nodes before any node is built.
+
+    Reads only the event stream of libyaml's C parser (about 20x faster than PyYAML's own
+    scanner, and it builds no node objects), keeping the key path of the current node so the
+    error names where the document grew too large. Without libyaml this does nothing and the
+    count in :meth:`MissionLoader.compose_node` applies. A syntax error stops the count
+    quietly: the Python parser reports it in its own words.
+    """
+    if not getattr(yaml, "__with_libyaml__", False):
+        return
+    from yaml._yaml import CParser  # the C parser's event stream (yaml.cyaml re-exports it)
+
+    parser = CParser(text)
+    # one frame per open collection: [path, is_mapping, next index or "expecting a key", key]
+    stack: list[list[Any]] = []
+    count = 0
+    try:
+        while True:
+            event = parser.get_event()
+            if event is None or isinstance(event, yaml.StreamEndEvent):
+                return
+            if isinstance(event, _END_EVENTS):
+                stack.pop()
+                continue
+            if not isinstance(event, _NODE_EVENTS):
+                continue
+            path = ""
+            if stack:
+                frame = stack[-1]
+                if not frame[1]:
+                    path = f"{frame[0]}[{frame[2]}]"
+                    frame[2] += 1
+                elif frame[2]:  # a key: errors name the mapping, as _check_graph does
+                    path = frame[0]
+                    frame[2] = False
+                    frame[3] = event.value if isinstance(event, yaml.ScalarEvent) else "?"
+                else:
+                    path = f"{frame[0]}.{frame[3]}" if frame[0] else str(frame[3])
+                    frame[2] = True
+            count += 1
+            if count > MAX_NODES:
+                mark = event.start_mark
+                line = mark.line + 1 if mark is not None else 1
+                raise error_at(name, line, path or "document", _too_many_nodes())
+            if isinstance(event, yaml.SequenceStartEvent):
+                stack.append([path, False, 0, None])
+            elif isinstance(event, yaml.MappingStartEvent):
+                stack.append([path, True, True, None])
+    except yaml.YAMLError:
+        return
+    finally:
+        parser.dispose()
 
 
 class Source:
@@ -123,6 +202,7 @@ def read_document(path: str | Path) -> Value:
     except UnicodeDecodeError as exc:
         line = data[: exc.start].count(b"\n") + 1
         raise error_at(name, line, "file", f"not UTF-8 text ({exc.reason})") from None
+    _count_nodes(name, text)
     loader: MissionLoader | None = None
     try:
         try:
@@ -278,7 +358,7 @@ class Value:
         for key_node, val_node in self.node.value:
             kline = key_node.start_mark.line + 1
             if not (isinstance(key_node, yaml.ScalarNode) and key_node.tag == TAG_STR):
-                shown = key_node.value if isinstance(key_node, yaml.ScalarNode) else "?"
+                shown = str(key_node.value)[:40] if isinstance(key_node, yaml.ScalarNode) else "?"
                 raise error_at(
                     self.src.name,
                     kline,
@@ -338,11 +418,37 @@ class Value:
             raise self.error(f"expected true or false, got {self.describe()}")
         return bool(self.src.loader.construct_yaml_bool(self.node))
 
+    def _int(
+        self, lo: float | None, hi: float | None, unit: str, lo_open: bool = False, hi_open: bool = False
+    ) -> int:
+        """The value of an integer node, refusing one too long to be any mission number.
+
+        Python will not convert more than 4300 digits and no float holds more than 309, so
+        the length is checked on the text first (``MAX_INT_DIGITS``), naming the bounds.
+        """
+        node = self.node
+        assert isinstance(node, yaml.ScalarNode)
+        text = str(node.value)
+        digits = sum(c.isdigit() or c in "abcdefABCDEF" for c in text)
+        if digits > MAX_INT_DIGITS:
+            negative = text.lstrip().startswith("-")
+            bound = lo if negative else hi
+            u = f" {unit}" if unit else ""
+            op = (">" if lo_open else ">=") if negative else ("<" if hi_open else "<=")
+            need = f"; must be {op} {bound:g}{u}" if bound is not None else ""
+            raise self.error(
+                f"a {digits}-digit integer is out of range (at most {MAX_INT_DIGITS} digits){need}"
+            )
+        try:
+            return int(self.src.loader.construct_yaml_int(node))
+        except (ValueError, OverflowError) as exc:  # e.g. a sexagesimal 1:2:3:... too large
+            raise self.error(f"not a usable integer ({one_line(str(exc))[:80]})") from None
+
     def integer(self, *, lo: int | None = None, hi: int | None = None) -> int:
         """Read an integer within ``[lo, hi]``."""
         if not (isinstance(self.node, yaml.ScalarNode) and self.node.tag == TAG_INT):
             raise self.error(f"expected an integer, got {self.describe()}")
-        v = int(self.src.loader.construct_yaml_int(self.node))
+        v = self._int(lo, hi, "")
         if lo is not None and v < lo:
             raise self.error(f"must be >= {lo} (got {v})")
         if hi is not None and v > hi:
@@ -368,7 +474,7 @@ class Value:
             raise self.error(f"expected a number, got {self.describe()}")
         v: float
         if node.tag == TAG_INT:
-            v = float(self.src.loader.construct_yaml_int(node))
+            v = float(self._int(lo, hi, unit, lo_open, hi_open))
         elif node.tag == TAG_FLOAT:
             v = float(self.src.loader.construct_yaml_float(node))
         elif node.tag == TAG_STR and node.style is None:
@@ -380,7 +486,8 @@ class Value:
             raise self.error(f"expected a number, got {self.describe()}")
         u = f" {unit}" if unit else ""
         if not math.isfinite(v):
-            raise self.error(f"must be a finite number, got {node.value}")
+            shown = str(node.value) if len(str(node.value)) <= 40 else str(node.value)[:37] + "..."
+            raise self.error(f"must be a finite number, got {shown}")
         if lo is not None and (v <= lo if lo_open else v < lo):
             raise self.error(f"must be {'>' if lo_open else '>='} {lo:g}{u} (got {v:g})")
         if hi is not None and (v >= hi if hi_open else v > hi):
