@@ -198,6 +198,9 @@ class StateEstimate:
     vel_std_m_s: Vec3 = (0.0, 0.0, 0.0)
     flow_quality: int = 0
     range_m: float = float("nan")
+    # "" while every estimator integrity monitor passes, else the name of the first that failed
+    # (flightstack.estimation.estimator.INTEGRITY_REASONS); latched until the vehicle is on the ground
+    integrity: str = ""
 
 
 @dataclass(frozen=True, slots=True)

@@ -123,6 +123,60 @@ class EstimatorParams:
     range_from_flow : bool
         Also treat each FlowSample's ``distance_m`` as a sonar reading (for links that carry
         distance only inside the flow message). Off by default: drivers publish RangeSamples.
+    range_fusion_timeout_s : float
+        Both modes: no accepted sonar reading for this long while valid-looking readings keep
+        arriving resets the height to the median innovation of the last three readings, with
+        inflated variance (EKF2's height fusion timeout, ``_time_last_hgt_fuse`` /
+        ``resetHeightToLastKnown``; EKF2 waits seconds, a 10 Hz sonar under a 0.7 m hover
+        cannot). 0.5 s is five readings, so one spike or two never trigger it.
+    integrity_nis_window : int
+        Innovation monitor: normalised squared innovations kept per sensor (sonar readings;
+        fused flow samples). 10 sonar readings are 1 s.
+    integrity_nis_cap : float
+        Each normalised squared innovation enters the window capped at this (a gated-out spike
+        counts 25, a 5-sigma value, not its real 1e4).
+    integrity_nis_max : float
+        Innovation monitor trips when the window's mean, with its largest entry left out, exceeds
+        this. A right noise model gives a mean near 1 (chi-square, 1 dof); three capped spikes in
+        ten readings give 7.8; measured on the shipped missions the sonar mean stays below 2
+        and the flow mean below 3 (docs/estimation.md), so 9 leaves a factor of 3.
+    integrity_flow_tau_s : float
+        flow_vs_imu: time constant with which the IMU-propagated horizontal velocity is pulled
+        towards flow (a constant accelerometer/attitude error e shows as e * tau).
+    integrity_flow_vel_m_s : float
+        flow_vs_imu trips when the low-passed (0.5 s) flow-minus-IMU velocity exceeds this. A
+        1 deg attitude error is 0.17 m/s^2 (0.17 m/s here); measured peaks stay below 0.3 m/s.
+    integrity_sonar_bw_rad_s : float
+        sonar_vs_thrust: bandwidth of the vertical tracker driven by the thrust model
+        ``g - k T cos(roll) cos(pitch) / m`` and corrected by the sonar; a steady acceleration
+        mismatch a shows as a residual of a / bw^2.
+    integrity_sonar_m : float
+        sonar_vs_thrust trips when the median of the last three residuals exceeds this: with
+        bw 2 rad/s, 0.5 m is a sustained 2 m/s^2 (20 % of the hover thrust) the thrust model
+        does not explain, beyond the 10 % plant mismatch and ground effect.
+    integrity_thrust_stale_s : float
+        Thrust-based monitors pause when the last commanded thrust is older (manual flight).
+    integrity_max_pos_std_m, integrity_max_vel_std_m_s, integrity_max_z_std_m : float
+        variance_growth: 1-sigma horizontal position, horizontal velocity and height limits.
+        PX4 commander's COM_VEL_FS_EVH is 1 m/s; its COM_POS_FS_EPH (5 m) is for outdoor GNSS,
+        our fence is 6 m across: 2 m. A 3 s flow loss reaches 1.5 m (paper) and 0.2 m (fused).
+    integrity_kin_tau_s : float
+        kinematics: time constant of the IMU-propagated velocity pulled towards the estimate.
+    integrity_kin_vel_m_s : float
+        kinematics trips when the estimate's velocity leaves the IMU-propagated one by more than
+        this (horizontal, and vertical outside the dead zone). Measured below 0.35 m/s.
+    integrity_kin_acc_m_s2 : float
+        kinematics trips when the estimate's horizontal acceleration (0.5 s low-pass) differs by
+        more than this from what the commanded thrust at the measured tilt produces. Drag and
+        gusts of the shipped missions stay below 1.5 m/s^2; 10 N on the 0.675 kg vehicle is 15.
+    integrity_kin_max_speed_m_s, integrity_kin_max_vz_m_s : float
+        kinematics trips beyond these estimated speeds: twice the mission schema's 3 m/s limit
+        and 3x the 1 m/s climb limit.
+    integrity_max_resets : int
+        lockout: this many estimator resets within ``integrity_reset_window_s`` trip it (a reset
+        that does not hold is a filter that has lost the sensor).
+    integrity_reset_window_s : float
+        See ``integrity_max_resets``.
     g_m_s2 : float
         Gravity.
     """
@@ -168,6 +222,25 @@ class EstimatorParams:
     initially_on_ground: bool = True
     range_from_flow: bool = False
     g_m_s2: float = G_M_S2
+    range_fusion_timeout_s: float = 0.5
+    integrity_nis_window: int = 10
+    integrity_nis_cap: float = 25.0
+    integrity_nis_max: float = 9.0
+    integrity_flow_tau_s: float = 1.0
+    integrity_flow_vel_m_s: float = 0.75
+    integrity_sonar_bw_rad_s: float = 2.0
+    integrity_sonar_m: float = 0.5
+    integrity_thrust_stale_s: float = 0.2
+    integrity_max_pos_std_m: float = 2.0
+    integrity_max_vel_std_m_s: float = 1.0
+    integrity_max_z_std_m: float = 1.0
+    integrity_kin_tau_s: float = 1.0
+    integrity_kin_vel_m_s: float = 1.0
+    integrity_kin_acc_m_s2: float = 4.0
+    integrity_kin_max_speed_m_s: float = 6.0
+    integrity_kin_max_vz_m_s: float = 3.0
+    integrity_max_resets: int = 3
+    integrity_reset_window_s: float = 10.0
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -196,6 +269,11 @@ class EstimatorParams:
             "flow_noise_ref_interval_s", "flow_gate_sd", "flow_gyro_bias_tau_s", "acc_noise_m_s2",
             "acc_bias_noise_m_s3", "acc_bias_init_m_s2", "ground_bias_tau_s", "imu_dt_max_s",
             "paper_vel_lpf_hz", "paper_vz_lpf_hz", "dead_zone_max_s", "dead_zone_exit_gate_m", "g_m_s2",
+            "range_fusion_timeout_s", "integrity_nis_cap", "integrity_nis_max", "integrity_flow_tau_s",
+            "integrity_flow_vel_m_s", "integrity_sonar_bw_rad_s", "integrity_sonar_m",
+            "integrity_thrust_stale_s", "integrity_max_pos_std_m", "integrity_max_vel_std_m_s",
+            "integrity_max_z_std_m", "integrity_kin_tau_s", "integrity_kin_vel_m_s", "integrity_kin_acc_m_s2",
+            "integrity_kin_max_speed_m_s", "integrity_kin_max_vz_m_s", "integrity_reset_window_s",
         )
         for name in positive:
             v = getattr(self, name)
@@ -205,10 +283,13 @@ class EstimatorParams:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0.0:
                 raise ConfigError(f"must be a finite number >= 0, got {v!r}", f"estimator.{name}")
-        for name in ("range_reset_count", "flow_reset_count"):
+        for name in ("range_reset_count", "flow_reset_count", "integrity_max_resets"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ConfigError(f"must be an int >= 1, got {v!r}", f"estimator.{name}")
+        nw = self.integrity_nis_window
+        if isinstance(nw, bool) or not isinstance(nw, int) or nw < 3:
+            raise ConfigError(f"must be an int >= 3, got {nw!r}", "estimator.integrity_nis_window")
         hl = self.history_len
         if isinstance(hl, bool) or not isinstance(hl, int) or hl < 8:
             raise ConfigError(f"must be an int >= 8, got {self.history_len!r}", "estimator.history_len")
