@@ -58,7 +58,8 @@
 #define S_MASS 70
 #define S_SPEC_FORCE 71
 #define S_ATT_BIAS 74
-#define NS 80
+#define S_IMU_OUT 80
+#define NS 96
 
 #define I_STEP 0
 #define I_ON_GROUND 1
@@ -72,7 +73,14 @@
 #define I_TOUCHDOWNS 9
 #define I_FC_FORCE 10
 #define I_DROPPED_NRM 11
-#define NI 16
+#define I_FAULT_SONAR_STUCK 12
+#define I_FAULT_SONAR_SPIKE 13
+#define I_FAULT_FLOW_DEGRADE 14
+#define I_FAULT_IMU_FROZEN 15
+#define I_FAULT_IMU_BIAS 16
+#define I_FAULT_MOTOR 17
+#define I_FAULT_SIDE_FORCE 18
+#define NI 24
 
 #define MODE_MOTOR 0
 #define MODE_ATTITUDE 1
@@ -137,7 +145,12 @@
 #define P_SONAR_BELOW 59
 #define P_BAT_NOISE 60
 #define P_RATE 61
-#define NP 64
+#define P_SPIKE_BURST_PROB 62
+#define P_MOTOR_SPEED_SCALE 63
+#define P_GYRO_JUMP 64
+#define P_ACC_JUMP 67
+#define P_SIDE_FORCE 70
+#define NP 80
 
 #define ND 8
 #define KIND_STEP 0
@@ -184,6 +197,9 @@
 #define FLOW_MIN_MATCHED_BLOCKS 11
 #define GROUND_VISIBLE_MIN_COS 0.5
 #define FLOW_NOISE_MAX_DISTANCE_M 10.0
+#define SONAR_SPIKE_MIN_OFFSET_M 1.0
+#define FLOW_DEGRADE_MAX_QUALITY 50
+#define FLOW_DEGRADE_NOISE_GAIN 4.0
 #define SCHED_EPS 1e-9
 
 static const double PI = 3.141592653589793;
@@ -473,6 +489,14 @@ static Py_ssize_t imu_sample(Ctx *c, Py_ssize_t row, double t, double dt_s, doub
     double m_ax = fx + S[S_ACC_BIAS] + cn * next_normal(c);
     double m_ay = fy + S[S_ACC_BIAS + 1] + cn * next_normal(c);
     double m_az = fz + S[S_ACC_BIAS + 2] + cn * next_normal(c);
+    if (c->I[I_FAULT_IMU_BIAS] != 0) {
+        m_p = m_p + P[P_GYRO_JUMP];
+        m_q = m_q + P[P_GYRO_JUMP + 1];
+        m_r = m_r + P[P_GYRO_JUMP + 2];
+        m_ax = m_ax + P[P_ACC_JUMP];
+        m_ay = m_ay + P[P_ACC_JUMP + 1];
+        m_az = m_az + P[P_ACC_JUMP + 2];
+    }
     S[S_IMU] = m_roll;
     S[S_IMU + 1] = m_pitch;
     S[S_IMU + 2] = m_yaw;
@@ -487,8 +511,15 @@ static Py_ssize_t imu_sample(Ctx *c, Py_ssize_t row, double t, double dt_s, doub
     double *o = out_row(c, row);
     o[0] = OUT_IMU;
     o[1] = t;
-    for (i = 0; i < 9; i++)
-        o[2 + i] = S[S_IMU + i];
+    if (c->I[I_FAULT_IMU_FROZEN] != 0) {
+        for (i = 0; i < 9; i++)
+            o[2 + i] = S[S_IMU_OUT + i];
+    } else {
+        for (i = 0; i < 9; i++) {
+            o[2 + i] = S[S_IMU + i];
+            S[S_IMU_OUT + i] = S[S_IMU + i];
+        }
+    }
     return row + 1;
 }
 
@@ -527,8 +558,12 @@ static Py_ssize_t flow_sample(Ctx *c, Py_ssize_t row, double t, double distance_
     if (c->I[I_FAULT_FLOW] != 0 || !ground_visible)
         n_blk = 0;
     int quality = flow_quality_from_blocks(n_blk);
+    if (c->I[I_FAULT_FLOW_DEGRADE] != 0)
+        quality = (n_blk * FLOW_DEGRADE_MAX_QUALITY) / FLOW_BLOCKS;
     double d_eff = pmax(distance_m, P[P_FLOW_MIN_D]);
     double sigma = flow_noise_sigma(P[P_FLOW_NOISE], P[P_FLOW_HGAIN], P[P_FLOW_QGAIN], d_eff, quality);
+    if (c->I[I_FAULT_FLOW_DEGRADE] != 0)
+        sigma = sigma * FLOW_DEGRADE_NOISE_GAIN;
     double nx = next_normal(c);
     double ny = next_normal(c);
     double ix, iy;
@@ -562,6 +597,20 @@ static Py_ssize_t flow_sample(Ctx *c, Py_ssize_t row, double t, double distance_
     return row + 1;
 }
 
+static double spike_far_from(double distance_m, double lo, double hi, double u)
+{
+    double off = SONAR_SPIKE_MIN_OFFSET_M;
+    double below = pmax(0.0, distance_m - off - lo);
+    double above = pmax(0.0, hi - (distance_m + off));
+    double total = below + above;
+    if (!(total > 0.0))
+        return distance_m - lo > hi - distance_m ? lo : hi;
+    double x = u * total;
+    if (x < below)
+        return lo + x;
+    return distance_m + off + (x - below);
+}
+
 static Py_ssize_t sonar_sample(Ctx *c, Py_ssize_t row, double t, double distance_m, int ground_visible)
 {
     double *S = c->S;
@@ -571,10 +620,16 @@ static Py_ssize_t sonar_sample(Ctx *c, Py_ssize_t row, double t, double distance
     double u_val = next_uniform(c);
     double lo = P[P_SONAR_MIN], hi = P[P_SONAR_MAX];
     double reading;
-    if (c->I[I_FAULT_SONAR] != 0 || !ground_visible || distance_m > hi)
+    if (c->I[I_FAULT_SONAR] != 0)
+        reading = 0.0;
+    else if (c->I[I_FAULT_SONAR_STUCK] != 0)
+        reading = pmax(0.0, S[S_SONAR_LAST]);
+    else if (!ground_visible || distance_m > hi)
         reading = 0.0;
     else if (distance_m < lo)
         reading = P[P_SONAR_BELOW];
+    else if (c->I[I_FAULT_SONAR_SPIKE] != 0 && u_spike < P[P_SPIKE_BURST_PROB])
+        reading = spike_far_from(distance_m, lo, hi, u_val);
     else if (u_spike < P[P_SONAR_SPIKE])
         reading = lo + (hi - lo) * u_val;
     else
@@ -912,10 +967,17 @@ static Py_ssize_t run_steps_impl(Ctx *c, Py_ssize_t n_steps)
             else
                 w_target[i] = 0.0;
         }
+        if (I[I_FAULT_MOTOR] != 0) {
+            int m = (int)I[I_FAULT_MOTOR] - 1;
+            w_target[m] = w_target[m] * P[P_MOTOR_SPEED_SCALE];
+        }
 
         if (gust_b > 0.0) {
             for (i = 0; i < 3; i++)
                 S[S_GUST + i] = gust_a * S[S_GUST + i] + gust_b * next_normal(c);
+        } else if (S[S_GUST] != 0.0 || S[S_GUST + 1] != 0.0 || S[S_GUST + 2] != 0.0) {
+            for (i = 0; i < 3; i++)
+                S[S_GUST + i] = gust_a * S[S_GUST + i];
         }
         Inputs u;
         u.mass = mass;
@@ -924,6 +986,11 @@ static Py_ssize_t run_steps_impl(Ctx *c, Py_ssize_t n_steps)
         u.we = P[P_WIND + 1] + S[S_GUST + 1];
         u.wd = P[P_WIND + 2] + S[S_GUST + 2];
         force_disturbance(c, t - S[S_DIST_EPOCH], &u.fn, &u.fe, &u.fd);
+        if (I[I_FAULT_SIDE_FORCE] != 0) {
+            u.fn = u.fn + P[P_SIDE_FORCE];
+            u.fe = u.fe + P[P_SIDE_FORCE + 1];
+            u.fd = u.fd + P[P_SIDE_FORCE + 2];
+        }
 
         int on_ground = I[I_ON_GROUND] != 0;
         if (on_ground) {
@@ -1124,9 +1191,11 @@ static PyObject *py_layout(PyObject *self, PyObject *noargs)
     ADD(S_CMD) ADD(S_SP) ADD(S_FC_OUT) ADD(S_GUST) ADD(S_BAT_USED_AH) ADD(S_BAT_V) ADD(S_BAT_GAIN)
     ADD(S_TOUCHDOWN_SPEED) ADD(S_HARD_SPEED) ADD(S_GYRO_BIAS) ADD(S_ACC_BIAS) ADD(S_ATT_ERR) ADD(S_IMU)
     ADD(S_FLOW_ACC) ADD(S_FLOW_W2DT) ADD(S_FLOW_T_LAST) ADD(S_FLOW_GYRO_BIAS) ADD(S_SONAR_LAST) ADD(S_THRUST)
-    ADD(S_DIST_EPOCH) ADD(S_MASS) ADD(S_SPEC_FORCE) ADD(S_ATT_BIAS) ADD(NS)
+    ADD(S_DIST_EPOCH) ADD(S_MASS) ADD(S_SPEC_FORCE) ADD(S_ATT_BIAS) ADD(S_IMU_OUT) ADD(NS)
     ADD(I_STEP) ADD(I_ON_GROUND) ADD(I_HARD) ADD(I_ARMED) ADD(I_MODE) ADD(I_NRM) ADD(I_FAULT_FLOW)
-    ADD(I_FAULT_SONAR) ADD(I_FAULT_IMU) ADD(I_TOUCHDOWNS) ADD(I_FC_FORCE) ADD(I_DROPPED_NRM) ADD(NI)
+    ADD(I_FAULT_SONAR) ADD(I_FAULT_IMU) ADD(I_TOUCHDOWNS) ADD(I_FC_FORCE) ADD(I_DROPPED_NRM)
+    ADD(I_FAULT_SONAR_STUCK) ADD(I_FAULT_SONAR_SPIKE) ADD(I_FAULT_FLOW_DEGRADE) ADD(I_FAULT_IMU_FROZEN)
+    ADD(I_FAULT_IMU_BIAS) ADD(I_FAULT_MOTOR) ADD(I_FAULT_SIDE_FORCE) ADD(NI)
     ADD(MODE_MOTOR) ADD(MODE_ATTITUDE)
     ADD(P_DT) ADD(P_G) ADD(P_MASS0) ADD(P_IXX) ADD(P_IYY) ADD(P_IZZ) ADD(P_KF) ADD(P_KM) ADD(P_ARM) ADD(P_JROT)
     ADD(P_TAU_UP) ADD(P_TAU_DOWN) ADD(P_WMIN) ADD(P_WMAX) ADD(P_ROTOR_DRAG) ADD(P_CD_XY) ADD(P_CD_Z)
@@ -1137,14 +1206,15 @@ static PyObject *py_layout(PyObject *self, PyObject *noargs)
     ADD(P_RATE_WALK) ADD(P_ACC_NOISE) ADD(P_ACC_WALK) ADD(P_HEADING) ADD(P_FLOW_NOISE) ADD(P_FLOW_HGAIN)
     ADD(P_FLOW_QGAIN) ADD(P_FLOW_GYRO_NOISE) ADD(P_FLOW_MIN_D) ADD(P_FLOW_QRATE) ADD(P_TEXTURE)
     ADD(P_LIGHTING) ADD(P_SONAR_NOISE) ADD(P_SONAR_SPIKE) ADD(P_SONAR_MIN) ADD(P_SONAR_MAX)
-    ADD(P_SONAR_BELOW) ADD(P_BAT_NOISE) ADD(P_RATE) ADD(NP)
+    ADD(P_SONAR_BELOW) ADD(P_BAT_NOISE) ADD(P_RATE) ADD(P_SPIKE_BURST_PROB) ADD(P_MOTOR_SPEED_SCALE)
+    ADD(P_GYRO_JUMP) ADD(P_ACC_JUMP) ADD(P_SIDE_FORCE) ADD(NP)
     ADD(ND) ADD(KIND_STEP) ADD(KIND_SIN)
     ADD(OUT_IMU) ADD(OUT_FLOW) ADD(OUT_RANGE) ADD(OUT_BATTERY) ADD(OUT_WIDTH) ADD(OUT_ROWS_PER_STEP)
     ADD(FP_ATT_P) ADD(FP_YAW_W) ADD(FP_RATE_P) ADD(FP_RATE_I) ADD(FP_RATE_D) ADD(FP_INT_LIM) ADD(FP_RATE_MAX)
     ADD(FP_D_ALPHA) ADD(FP_INERTIA) ADD(FP_KF) ADD(FP_KM) ADD(FP_ARM) ADD(FP_WMIN) ADD(FP_WMAX)
     ADD(FP_INT_MIN_THRUST) ADD(FP_DT) ADD(FP_GYRO_ALPHA) ADD(FP_ATT_K) ADD(NFP)
     ADD(FS_INT) ADD(FS_PREV_RATE) ADD(FS_ACC_F) ADD(FS_HAVE_PREV) ADD(FS_GYRO_F) ADD(FS_Q) ADD(NFS)
-    ADD(FLOW_BLOCKS) ADD(FLOW_MIN_MATCHED_BLOCKS)
+    ADD(FLOW_BLOCKS) ADD(FLOW_MIN_MATCHED_BLOCKS) ADD(FLOW_DEGRADE_MAX_QUALITY)
 #undef ADD
     return d;
 }
@@ -1170,9 +1240,11 @@ PyMODINIT_FUNC PyInit__cplant(void)
         return NULL;
     if (PyModule_AddStringConstant(m, "SOURCE_SHA256", CPLANT_SOURCE_SHA256) != 0 ||
         PyModule_AddObject(m, "SCALAR_CONSTANTS",
-                           Py_BuildValue("{s:d,s:d,s:d,s:d}", "GROUND_VISIBLE_MIN_COS", GROUND_VISIBLE_MIN_COS,
+                           Py_BuildValue("{s:d,s:d,s:d,s:d,s:d,s:d}", "GROUND_VISIBLE_MIN_COS", GROUND_VISIBLE_MIN_COS,
                                          "FLOW_NOISE_MAX_DISTANCE_M", FLOW_NOISE_MAX_DISTANCE_M, "SCHED_EPS",
-                                         SCHED_EPS, "I_FACTOR_RATE_RAD_S", I_FACTOR_RATE_RAD_S)) != 0) {
+                                         SCHED_EPS, "I_FACTOR_RATE_RAD_S", I_FACTOR_RATE_RAD_S,
+                                         "SONAR_SPIKE_MIN_OFFSET_M", SONAR_SPIKE_MIN_OFFSET_M,
+                                         "FLOW_DEGRADE_NOISE_GAIN", FLOW_DEGRADE_NOISE_GAIN)) != 0) {
         Py_DECREF(m);
         return NULL;
     }

@@ -36,6 +36,8 @@ from sim_backend.dynamics import (
 )
 from sim_backend.layout import (
     I_ARMED,
+    I_FAULT_MOTOR,
+    I_FAULT_SIDE_FORCE,
     I_FC_FORCE,
     I_HARD,
     I_MODE,
@@ -51,6 +53,7 @@ from sim_backend.layout import (
     P_GUST_TAU,
     P_HARD_SPEED,
     P_MASS0,
+    P_MOTOR_SPEED_SCALE,
     P_PAYLOAD_M,
     P_PAYLOAD_T,
     P_R_BAT,
@@ -59,6 +62,7 @@ from sim_backend.layout import (
     P_R_IMU,
     P_R_SONAR,
     P_RATE,
+    P_SIDE_FORCE,
     P_WIND,
     P_WMAX,
     P_WMIN,
@@ -194,14 +198,26 @@ def run_steps(
                 w_target[i] = min(P[P_WMAX], max(P[P_WMIN], S[src + i])) * gain
             else:
                 w_target[i] = 0.0
+        if I[I_FAULT_MOTOR] != 0:
+            # motor_efficiency fault: this rotor reaches only a share of its speed (thrust x scale^2)
+            m = int(I[I_FAULT_MOTOR]) - 1
+            w_target[m] = w_target[m] * P[P_MOTOR_SPEED_SCALE]
 
         if gust_b > 0.0:
             for i in range(3):
                 S[S_GUST + i] = gust_a * S[S_GUST + i] + gust_b * next_normal(NRM, I)
+        elif S[S_GUST] != 0.0 or S[S_GUST + 1] != 0.0 or S[S_GUST + 2] != 0.0:
+            # gusts switched off (end of a gusts fault): the last gust decays, no new draws
+            for i in range(3):
+                S[S_GUST + i] = gust_a * S[S_GUST + i]
         wn = P[P_WIND] + S[S_GUST]
         we = P[P_WIND + 1] + S[S_GUST + 1]
         wd = P[P_WIND + 2] + S[S_GUST + 2]
         fn, fe, fd = force_disturbance(D, t - S[S_DIST_EPOCH])
+        if I[I_FAULT_SIDE_FORCE] != 0:
+            fn = fn + P[P_SIDE_FORCE]
+            fe = fe + P[P_SIDE_FORCE + 1]
+            fd = fd + P[P_SIDE_FORCE + 2]
 
         on_ground = I[I_ON_GROUND] != 0
         if on_ground:

@@ -42,7 +42,8 @@ S_DIST_EPOCH = 69  # sim time of disturbance time 0
 S_MASS = 70  # current true mass (changes with the payload), kg
 S_SPEC_FORCE = 71  # 3: specific force FRD at the last IMU sample (truth)
 S_ATT_BIAS = 74  # 3: AHRS turn-on roll, pitch, yaw (heading) error
-NS = 80
+S_IMU_OUT = 80  # 9: the IMU sample last handed to the stack (imu_frozen repeats it)
+NS = 96
 
 # ----------------------------------------------------------------------------- I: int state
 I_STEP = 0  # plant steps taken; sim time = I_STEP * dt
@@ -57,7 +58,14 @@ I_FAULT_IMU = 8
 I_TOUCHDOWNS = 9
 I_FC_FORCE = 10  # run the firmware at the next step regardless of its schedule
 I_DROPPED_NRM = 11  # kernel ran out of noise (must stay 0: the caller refills ahead)
-NI = 16
+I_FAULT_SONAR_STUCK = 12  # sonar repeats its last reading
+I_FAULT_SONAR_SPIKE = 13  # burst of spikes far from the truth (P_SPIKE_BURST_PROB per reading)
+I_FAULT_FLOW_DEGRADE = 14  # flow quality 0..50 and noisier flow
+I_FAULT_IMU_FROZEN = 15  # the stack's IMU stream repeats one sample (fresh timestamps)
+I_FAULT_IMU_BIAS = 16  # P_GYRO_JUMP / P_ACC_JUMP added to the IMU's rates / specific force
+I_FAULT_MOTOR = 17  # 0: none; k (1..4): rotor k reaches only P_MOTOR_SPEED_SCALE of its speed
+I_FAULT_SIDE_FORCE = 18  # P_SIDE_FORCE added to the external force
+NI = 24
 
 MODE_MOTOR = 0
 MODE_ATTITUDE = 1
@@ -123,7 +131,12 @@ P_SONAR_MAX = 58
 P_SONAR_BELOW = 59
 P_BAT_NOISE = 60
 P_RATE = 61  # plant steps per second (1 / P_DT); sim time = I_STEP / P_RATE
-NP = 64
+P_SPIKE_BURST_PROB = 62  # sonar_spike fault: share of in-range readings that are spikes
+P_MOTOR_SPEED_SCALE = 63  # motor_efficiency fault: sqrt(thrust fraction) on the faulted rotor
+P_GYRO_JUMP = 64  # 3: imu_bias_jump fault, gyro bias step FRD, rad/s
+P_ACC_JUMP = 67  # 3: imu_bias_jump fault, accelerometer bias step FRD, m/s^2
+P_SIDE_FORCE = 70  # 3: side_force fault, external force NED, N (0 when inactive)
+NP = 80
 
 # ----------------------------------------------------------------------------- D: force disturbances
 # One row per force disturbance: axis (0 N, 1 E, 2 D), kind (0 step, 1 sinusoid), start_s, end_s,

@@ -69,6 +69,9 @@ def expected_layout() -> dict[str, int | float]:
     out["FLOW_MIN_MATCHED_BLOCKS"] = sensors.FLOW_MIN_MATCHED_BLOCKS
     out["GROUND_VISIBLE_MIN_COS"] = sensors.GROUND_VISIBLE_MIN_COS
     out["FLOW_NOISE_MAX_DISTANCE_M"] = sensors.FLOW_NOISE_MAX_DISTANCE_M
+    out["SONAR_SPIKE_MIN_OFFSET_M"] = sensors.SONAR_SPIKE_MIN_OFFSET_M
+    out["FLOW_DEGRADE_MAX_QUALITY"] = sensors.FLOW_DEGRADE_MAX_QUALITY
+    out["FLOW_DEGRADE_NOISE_GAIN"] = sensors.FLOW_DEGRADE_NOISE_GAIN
     out["SCHED_EPS"] = kernel._SCHED_EPS
     out["I_FACTOR_RATE_RAD_S"] = vehicle_fc.I_FACTOR_RATE_RAD_S
     return out

@@ -35,13 +35,19 @@ from sim_backend.dynamics import wrap_pi
 from sim_backend.layout import (
     I_DROPPED_NRM,
     I_FAULT_FLOW,
+    I_FAULT_FLOW_DEGRADE,
     I_FAULT_IMU,
+    I_FAULT_IMU_BIAS,
+    I_FAULT_IMU_FROZEN,
     I_FAULT_SONAR,
+    I_FAULT_SONAR_SPIKE,
+    I_FAULT_SONAR_STUCK,
     I_NRM,
     OUT_BATTERY,
     OUT_FLOW,
     OUT_IMU,
     OUT_RANGE,
+    P_ACC_JUMP,
     P_ACC_NOISE,
     P_ACC_WALK,
     P_ATT_NOISE,
@@ -56,6 +62,7 @@ from sim_backend.layout import (
     P_FLOW_NOISE,
     P_FLOW_QGAIN,
     P_FLOW_QRATE,
+    P_GYRO_JUMP,
     P_HEADING,
     P_LIGHTING,
     P_RATE_NOISE,
@@ -65,6 +72,7 @@ from sim_backend.layout import (
     P_SONAR_MIN,
     P_SONAR_NOISE,
     P_SONAR_SPIKE,
+    P_SPIKE_BURST_PROB,
     P_TEXTURE,
     S_ACC_BIAS,
     S_ATT_BIAS,
@@ -77,6 +85,7 @@ from sim_backend.layout import (
     S_FLOW_W2DT,
     S_GYRO_BIAS,
     S_IMU,
+    S_IMU_OUT,
     S_SONAR_LAST,
 )
 
@@ -85,6 +94,10 @@ FLOW_MIN_MATCHED_BLOCKS = 11  # flow.c "if (meancount > 10)", else flow = 0 and 
 # Beyond ~60 deg of tilt neither the camera nor the sonar sees the floor under the vehicle.
 GROUND_VISIBLE_MIN_COS = 0.5
 FLOW_NOISE_MAX_DISTANCE_M = 10.0  # caps the height term when the ground is nearly out of view
+# Faults (sim_backend.sim.Simulation.set_fault):
+SONAR_SPIKE_MIN_OFFSET_M = 1.0  # sonar_spike: a spike reads at least this far from the true distance
+FLOW_DEGRADE_MAX_QUALITY = 50  # flow_quality_collapse: quality = matched blocks x 50 / 25
+FLOW_DEGRADE_NOISE_GAIN = 4.0  # flow_quality_collapse: flow noise x this on top of the quality term
 SQRT1_2 = 1.0 / math.sqrt(2.0)
 
 
@@ -213,6 +226,13 @@ def imu_sample(
     m_ax = fx + S[S_ACC_BIAS] + cn * next_normal(NRM, I)
     m_ay = fy + S[S_ACC_BIAS + 1] + cn * next_normal(NRM, I)
     m_az = fz + S[S_ACC_BIAS + 2] + cn * next_normal(NRM, I)
+    if I[I_FAULT_IMU_BIAS] != 0:
+        m_p = m_p + P[P_GYRO_JUMP]
+        m_q = m_q + P[P_GYRO_JUMP + 1]
+        m_r = m_r + P[P_GYRO_JUMP + 2]
+        m_ax = m_ax + P[P_ACC_JUMP]
+        m_ay = m_ay + P[P_ACC_JUMP + 1]
+        m_az = m_az + P[P_ACC_JUMP + 2]
     S[S_IMU] = m_roll
     S[S_IMU + 1] = m_pitch
     S[S_IMU + 2] = m_yaw
@@ -227,8 +247,14 @@ def imu_sample(
     o = OUT[row]
     o[0] = OUT_IMU
     o[1] = t
-    for i in range(9):
-        o[2 + i] = S[S_IMU + i]
+    if I[I_FAULT_IMU_FROZEN] != 0:
+        # the stack's stream repeats the last sample it was given (the firmware's registers live on)
+        for i in range(9):
+            o[2 + i] = S[S_IMU_OUT + i]
+    else:
+        for i in range(9):
+            o[2 + i] = S[S_IMU + i]
+            S[S_IMU_OUT + i] = S[S_IMU + i]
     return row + 1
 
 
@@ -276,8 +302,12 @@ def flow_sample(
     if I[I_FAULT_FLOW] != 0 or not ground_visible:
         n_blk = 0
     quality = flow_quality_from_blocks(n_blk)
+    if I[I_FAULT_FLOW_DEGRADE] != 0:
+        quality = (n_blk * FLOW_DEGRADE_MAX_QUALITY) // FLOW_BLOCKS
     d_eff = max(distance_m, P[P_FLOW_MIN_D])
     sigma = flow_noise_sigma(P[P_FLOW_NOISE], P[P_FLOW_HGAIN], P[P_FLOW_QGAIN], d_eff, quality)
+    if I[I_FAULT_FLOW_DEGRADE] != 0:
+        sigma = sigma * FLOW_DEGRADE_NOISE_GAIN
     nx = next_normal(NRM, I)
     ny = next_normal(NRM, I)
     if quality > 0:
@@ -309,6 +339,21 @@ def flow_sample(
     return row + 1
 
 
+def spike_far_from(distance_m: float, lo: float, hi: float, u: float) -> float:
+    """A spike reading uniform over [lo, hi] minus the band of +-SONAR_SPIKE_MIN_OFFSET_M around
+    ``distance_m`` (``u`` uniform in [0, 1]); the farther end when that band covers the range."""
+    off = SONAR_SPIKE_MIN_OFFSET_M
+    below = max(0.0, distance_m - off - lo)
+    above = max(0.0, hi - (distance_m + off))
+    total = below + above
+    if not total > 0.0:
+        return lo if distance_m - lo > hi - distance_m else hi
+    x = u * total
+    if x < below:
+        return lo + x
+    return distance_m + off + (x - below)
+
+
 def sonar_sample(
     S: np.ndarray,
     I: np.ndarray,
@@ -325,10 +370,16 @@ def sonar_sample(
     u_spike = next_uniform(NRM, I)
     u_val = next_uniform(NRM, I)
     lo, hi = P[P_SONAR_MIN], P[P_SONAR_MAX]
-    if I[I_FAULT_SONAR] != 0 or not ground_visible or distance_m > hi:
+    if I[I_FAULT_SONAR] != 0:
         reading = 0.0  # the PX4FLOW sonar's reported failure: 0 instead of "out of range"
+    elif I[I_FAULT_SONAR_STUCK] != 0:
+        reading = max(0.0, S[S_SONAR_LAST])  # stuck: the last reading again (0 before the first)
+    elif not ground_visible or distance_m > hi:
+        reading = 0.0
     elif distance_m < lo:
         reading = P[P_SONAR_BELOW]
+    elif I[I_FAULT_SONAR_SPIKE] != 0 and u_spike < P[P_SPIKE_BURST_PROB]:
+        reading = spike_far_from(distance_m, lo, hi, u_val)
     elif u_spike < P[P_SONAR_SPIKE]:
         reading = lo + (hi - lo) * u_val
     else:

@@ -30,8 +30,15 @@ from sim_backend.layout import (
     I_ARMED,
     I_DROPPED_NRM,
     I_FAULT_FLOW,
+    I_FAULT_FLOW_DEGRADE,
     I_FAULT_IMU,
+    I_FAULT_IMU_BIAS,
+    I_FAULT_IMU_FROZEN,
+    I_FAULT_MOTOR,
+    I_FAULT_SIDE_FORCE,
     I_FAULT_SONAR,
+    I_FAULT_SONAR_SPIKE,
+    I_FAULT_SONAR_STUCK,
     I_FC_FORCE,
     I_HARD,
     I_MODE,
@@ -54,6 +61,7 @@ from sim_backend.layout import (
     OUT_IMU,
     OUT_ROWS_PER_STEP,
     OUT_WIDTH,
+    P_ACC_JUMP,
     P_ACC_NOISE,
     P_ACC_WALK,
     P_ARM,
@@ -82,6 +90,7 @@ from sim_backend.layout import (
     P_G,
     P_GUST_SIGMA,
     P_GUST_TAU,
+    P_GYRO_JUMP,
     P_HARD_SPEED,
     P_HEADING,
     P_IXX,
@@ -92,6 +101,7 @@ from sim_backend.layout import (
     P_KM,
     P_LIGHTING,
     P_MASS0,
+    P_MOTOR_SPEED_SCALE,
     P_PAYLOAD_M,
     P_PAYLOAD_T,
     P_R_BAT,
@@ -103,11 +113,13 @@ from sim_backend.layout import (
     P_RATE_NOISE,
     P_RATE_WALK,
     P_ROTOR_DRAG,
+    P_SIDE_FORCE,
     P_SONAR_BELOW,
     P_SONAR_MAX,
     P_SONAR_MIN,
     P_SONAR_NOISE,
     P_SONAR_SPIKE,
+    P_SPIKE_BURST_PROB,
     P_TAU_DOWN,
     P_TAU_UP,
     P_TEXTURE,
@@ -141,10 +153,38 @@ from sim_backend.native import resolve as resolve_kernel
 from sim_backend.sensors import SensorBatch
 from sim_backend.vehicle_fc import NFS, fc_params
 
-__all__ = ["FAULTS", "G_M_S2", "SensorBatch", "Simulation"]
+__all__ = ["FAULTS", "FAULT_DEFAULTS", "G_M_S2", "SensorBatch", "Simulation"]
 
 G_M_S2 = 9.80665  # standard gravity
-FAULTS = ("flow_loss", "sonar_loss", "imu_loss")
+FAULTS = (
+    "flow_loss",
+    "sonar_loss",
+    "imu_loss",
+    "sonar_stuck",
+    "sonar_spike",
+    "flow_quality_collapse",
+    "imu_frozen",
+    "imu_bias_jump",
+    "motor_efficiency",
+    "side_force",
+    "gusts",
+)
+# Magnitudes a fault takes when its window names none (see Simulation.set_fault).
+FAULT_DEFAULTS: dict[str, dict[str, float]] = {
+    "sonar_spike": {"value": 3.0},  # spikes per second
+    "imu_bias_jump": {"gyro_rad_s": 0.05, "accel_m_s2": 0.5},  # on every axis (both, if neither given)
+    "motor_efficiency": {"value": 0.7, "motor": 1.0},  # thrust fraction of rotor `motor`
+    "side_force": {"value": 2.0},  # N, towards east (NED +y)
+    "gusts": {"value": 1.0},  # gust sigma, m/s
+}
+_FLAG_FAULTS = {
+    "flow_loss": I_FAULT_FLOW,
+    "sonar_loss": I_FAULT_SONAR,
+    "imu_loss": I_FAULT_IMU,
+    "sonar_stuck": I_FAULT_SONAR_STUCK,
+    "flow_quality_collapse": I_FAULT_FLOW_DEGRADE,
+    "imu_frozen": I_FAULT_IMU_FROZEN,
+}
 MAX_BATCH_STEPS = 4096  # plant steps per kernel call (bounds the output buffer)
 NOISE_BLOCK = 1 << 17  # normals drawn per refill; fixed, so the stream is independent of call pattern
 _T_EPS_S = 1e-9
@@ -240,6 +280,7 @@ class Simulation:
         P[P_SONAR_MAX] = sp.sonar_max_m
         P[P_SONAR_BELOW] = sp.sonar_below_min_reading_m
         P[P_BAT_NOISE] = sp.battery_noise_v
+        P[P_MOTOR_SPEED_SCALE] = 1.0
         self._P = P
         self._wmin = float(true.rotor_speed_min_rad_s)  # plain floats: command_motors is per tick
         self._wmax = float(true.rotor_speed_max_rad_s)
@@ -294,6 +335,7 @@ class Simulation:
         self._sonar_min_m = sp.sonar_min_m
         self._sonar_max_m = sp.sonar_max_m
         self._rejected = 0
+        self._faults_on: set[str] = set()
 
     # ------------------------------------------------------------------ set-up helpers
     @staticmethod
@@ -462,13 +504,88 @@ class Simulation:
             self._I[I_FC_FORCE] = 1
         self._I[I_ARMED] = 1 if armed else 0
 
-    def set_fault(self, name: str, active: bool) -> None:
-        """``flow_loss``: flow quality 0 (zero flow); ``sonar_loss``: sonar reads 0 (invalid);
-        ``imu_loss``: no IMU samples are delivered (the vehicle firmware keeps its own IMU)."""
-        idx = {"flow_loss": I_FAULT_FLOW, "sonar_loss": I_FAULT_SONAR, "imu_loss": I_FAULT_IMU}.get(name)
-        if idx is None:
+    def set_fault(
+        self,
+        name: str,
+        active: bool,
+        *,
+        value: float | None = None,
+        motor: int | None = None,
+        gyro_rad_s: float | None = None,
+        accel_m_s2: float | None = None,
+    ) -> None:
+        """Switch an injected fault on or off (from the next plant step).
+
+        Sensor faults (what the stack receives; the vehicle firmware keeps its own IMU):
+        ``flow_loss``: flow quality 0 (zero flow); ``sonar_loss``: sonar reads 0 (invalid);
+        ``imu_loss``: no IMU samples are delivered; ``sonar_stuck``: the sonar repeats its last
+        reading; ``sonar_spike``: ``value`` spikes per second (default 3) while in range, each at
+        least ``SONAR_SPIKE_MIN_OFFSET_M`` from the true distance; ``flow_quality_collapse``:
+        quality 0..50 (matched blocks x 2), flow noise x ``FLOW_DEGRADE_NOISE_GAIN`` on top of the
+        quality term; ``imu_frozen``: every IMU sample repeats the last one delivered before the
+        fault (fresh timestamps); ``imu_bias_jump``: a bias step of ``gyro_rad_s`` on every gyro
+        axis and ``accel_m_s2`` on every accelerometer axis (both default when neither is given;
+        an unnamed one is 0), felt by the vehicle firmware too.
+
+        Plant faults: ``motor_efficiency``: rotor ``motor`` (1..4, default 1) gives ``value``
+        (default 0.7) of its thrust (its speed scaled by sqrt(value)); ``side_force``: ``value`` N
+        (default 2) towards east; ``gusts``: gust sigma ``value`` m/s (default 1) in place of the
+        configured one (afterwards the gust decays back to the configured sigma's process).
+        """
+        if name not in FAULTS:
             raise ValueError(f"unknown fault {name!r}; one of {', '.join(FAULTS)}")
-        self._I[idx] = 1 if active else 0
+        on = bool(active)
+        d = FAULT_DEFAULTS.get(name, {})
+        v = float(d["value"]) if value is None and "value" in d else value
+        if v is not None and not math.isfinite(v):
+            raise ValueError(f"{name}: value must be finite, got {v!r}")
+        I, P = self._I, self._P
+        idx = _FLAG_FAULTS.get(name)
+        if idx is not None:
+            I[idx] = 1 if on else 0
+        elif name == "sonar_spike":
+            assert v is not None
+            if not v > 0.0:
+                raise ValueError(f"sonar_spike: value (spikes per second) must be > 0, got {v!r}")
+            P[P_SPIKE_BURST_PROB] = min(1.0, v / self.config.sensors.sonar_rate_hz) if on else 0.0
+            I[I_FAULT_SONAR_SPIKE] = 1 if on else 0
+        elif name == "imu_bias_jump":
+            if gyro_rad_s is None and accel_m_s2 is None:
+                g, a = d["gyro_rad_s"], d["accel_m_s2"]
+            else:
+                g = 0.0 if gyro_rad_s is None else float(gyro_rad_s)
+                a = 0.0 if accel_m_s2 is None else float(accel_m_s2)
+            if not (math.isfinite(g) and math.isfinite(a)):
+                raise ValueError("imu_bias_jump: gyro_rad_s and accel_m_s2 must be finite")
+            P[P_GYRO_JUMP : P_GYRO_JUMP + 3] = g if on else 0.0
+            P[P_ACC_JUMP : P_ACC_JUMP + 3] = a if on else 0.0
+            I[I_FAULT_IMU_BIAS] = 1 if on else 0
+        elif name == "motor_efficiency":
+            assert v is not None
+            k = int(d["motor"]) if motor is None else motor
+            if isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= 4:
+                raise ValueError(f"motor_efficiency: motor must be 1..4, got {k!r}")
+            if not 0.0 < v <= 1.0:
+                raise ValueError(f"motor_efficiency: value (thrust fraction) must be in (0, 1], got {v!r}")
+            P[P_MOTOR_SPEED_SCALE] = math.sqrt(v) if on else 1.0
+            I[I_FAULT_MOTOR] = k if on else 0
+        elif name == "side_force":
+            assert v is not None
+            P[P_SIDE_FORCE : P_SIDE_FORCE + 3] = (0.0, v, 0.0) if on else 0.0
+            I[I_FAULT_SIDE_FORCE] = 1 if on else 0
+        else:  # gusts
+            assert v is not None
+            if not v >= 0.0:
+                raise ValueError(f"gusts: value (gust sigma, m/s) must be >= 0, got {v!r}")
+            P[P_GUST_SIGMA] = v if on else self.config.wind.gust_sigma_m_s
+        if on:
+            self._faults_on.add(name)
+        else:
+            self._faults_on.discard(name)
+
+    def fault_on(self, name: str) -> bool:
+        """Whether fault ``name`` is switched on."""
+        return name in self._faults_on
 
     def set_ground(self, ground: GroundParams) -> None:
         """Change what the flow camera sees from now on (e.g. fly over a blank floor)."""

@@ -264,3 +264,75 @@ def test_selector_falls_back_to_the_reference_when_not_built(
     assert err.count("C simulator kernel not built") == 1 and "make build" in err
     with pytest.raises(native.SimKernelError, match="not built"):
         native.resolve("c")
+
+
+# ----------------------------------------------------------------------------- injected faults
+
+
+def _fault(name: str, on: bool, **kw: Any) -> Callable[[Simulation], None]:
+    def act(sim: Simulation) -> None:
+        sim.set_fault(name, on, **kw)
+
+    return act
+
+
+def test_fault_branches_sensor_and_plant_faults() -> None:
+    """Every fault kind of Simulation.set_fault switched on and off in flight, in motor mode, with
+    the gusts fault starting from a calm configuration (so its end takes the decay branch)."""
+    c, py = _pair(seed=5)
+
+    def hover(scale: float = 1.0) -> Callable[[Simulation], None]:
+        return lambda s: s.command_motors(_hover_w(s, scale))
+
+    script: list[Step] = [
+        (0.02, lambda s: s.set_armed(True)),
+        (0.90, hover(1.3)),  # climb into the sonar's range
+        (1.20, hover(1.0)),
+        (1.40, _fault("sonar_stuck", True)),
+        (1.70, _fault("sonar_stuck", False)),
+        (1.75, _fault("sonar_spike", True, value=8.0)),  # 80 % of readings are spikes
+        (2.60, _fault("sonar_spike", False)),
+        (2.65, _fault("flow_quality_collapse", True)),
+        (2.95, _fault("flow_quality_collapse", False)),
+        (3.00, _fault("imu_frozen", True)),
+        (3.10, _fault("imu_frozen", False)),
+        (3.15, _fault("imu_bias_jump", True, gyro_rad_s=0.02, accel_m_s2=-0.3)),
+        (3.30, _fault("imu_bias_jump", False)),
+        (3.35, _fault("motor_efficiency", True, value=0.6, motor=2)),
+        (3.55, _fault("motor_efficiency", False)),
+        (3.60, _fault("side_force", True, value=-3.0)),
+        (3.80, _fault("side_force", False)),
+        (3.85, _fault("gusts", True, value=1.5)),
+        (4.10, _fault("gusts", False)),  # from here the last gust decays without draws
+        (4.30, None),
+    ]
+    worst = _run(c, py, script)
+    assert worst <= REL_TOL
+    assert not c.on_ground
+    assert np.any(c._S[31:34] != 0.0), "the gust must still be decaying at the end"
+
+
+def test_fault_branches_edge_cases() -> None:
+    """sonar_stuck before the first reading, a spike when the far-from-truth band covers the whole
+    (shortened) sonar range, and a frozen IMU over an IMU loss."""
+    from sim_backend.config import SENSOR_PROFILES
+
+    sensors = dataclasses.replace(SENSOR_PROFILES["default"], sonar_max_m=1.5)
+    c, py = _pair(seed=9, sensors=sensors)
+    for sim in (c, py):
+        sim.set_fault("sonar_stuck", True)
+        sim.set_armed(True)
+        sim.set_state((0.0, 0.0, -0.8), rotor_speed_rad_s=_hover_w(sim))
+        sim.command_motors(_hover_w(sim))
+    script: list[Step] = [
+        (0.30, None),  # stuck from the start: reads 0 (no reading yet)
+        (0.35, _fault("sonar_stuck", False)),
+        (0.40, _fault("sonar_spike", True, value=10.0)),  # every reading a spike: band covers 0.3..1.5
+        (1.00, _fault("sonar_spike", False)),
+        (1.05, _fault("imu_loss", True)),
+        (1.10, _fault("imu_frozen", True)),
+        (1.15, _fault("imu_loss", False)),
+        (1.30, None),
+    ]
+    worst = _run(c, py, script)
+    assert worst <= REL_TOL
