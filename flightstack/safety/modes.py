@@ -6,12 +6,14 @@ records the refusal). That is the fail-closed map of the sans-I/O protocol machi
 unforeseen combination never falls through to some default behaviour.
 
 A few transitions have *guards* the table cannot express (ARM needs a passed pre-arm check,
-OPERATOR_KILL_CONFIRM needs a recent OPERATOR_KILL, DISARM needs the vehicle on the ground);
+OPERATOR_KILL_CONFIRM needs a recent OPERATOR_KILL, DISARM needs the vehicle on the ground by
+the land detector);
 those live in :mod:`flightstack.safety.supervisor` and refuse the same way. Events marked
 internal in :data:`INTERNAL_EVENTS` are raised only by the supervisor itself (so no caller can
 open the re-engagement gate or declare a failsafe cleared); ``Supervisor.handle`` refuses them.
 
-The mode values are the flight log's ``mode`` column (shared/reference/contracts.md).
+The mode values are the flight log's ``mode`` column (docs/log-format.md). A blind descent is
+mode ``land`` with the log's ``phase`` column ``blind_descent``.
 """
 
 from __future__ import annotations
@@ -56,6 +58,7 @@ class Event(Enum):
     RESUME = "resume"
     FAILSAFE_HOLD = "failsafe_hold"
     FAILSAFE_LAND = "failsafe_land"
+    FAILSAFE_BLIND = "failsafe_blind"
     FAILSAFE_MANUAL = "failsafe_manual"
     FAILSAFE_EMERGENCY = "failsafe_emergency"
     FAILSAFE_CLEARED = "failsafe_cleared"
@@ -70,6 +73,7 @@ INTERNAL_EVENTS: frozenset[Event] = frozenset(
         Event.RESUME,
         Event.FAILSAFE_HOLD,
         Event.FAILSAFE_LAND,
+        Event.FAILSAFE_BLIND,
         Event.FAILSAFE_MANUAL,
         Event.FAILSAFE_EMERGENCY,
         Event.FAILSAFE_CLEARED,
@@ -107,6 +111,7 @@ TRANSITIONS: dict[tuple[Mode, Event], Mode] = {
     (_A, Event.FAILSAFE_HOLD): _D,
     (_A, Event.FAILSAFE_LAND): _D,
     (_A, Event.FAILSAFE_MANUAL): _D,
+    (_A, Event.FAILSAFE_BLIND): _D,
     (_A, Event.FAILSAFE_EMERGENCY): _E,
     (_A, Event.PILOT_OVERRIDE): _P,
     (_A, Event.OPERATOR_LAND): _D,
@@ -117,6 +122,12 @@ TRANSITIONS: dict[tuple[Mode, Event], Mode] = {
     (_M, Event.MISSION_DONE): _L,
     (_L, Event.TOUCHDOWN): _D,
     (_L, Event.DISARM): _D,
+    # the land detector found the vehicle on the ground before the landing (it never lifted, or
+    # it came down): the flight is over; DISARM in TAKEOFF is guarded by the land detector too
+    (_T, Event.TOUCHDOWN): _D,
+    (_M, Event.TOUCHDOWN): _D,
+    (_H, Event.TOUCHDOWN): _D,
+    (_T, Event.DISARM): _D,
     # ---- hold and its way back
     (_T, Event.FAILSAFE_HOLD): _H,
     (_M, Event.FAILSAFE_HOLD): _H,
@@ -127,6 +138,13 @@ TRANSITIONS: dict[tuple[Mode, Event], Mode] = {
     (_T, Event.FAILSAFE_LAND): _L,
     (_M, Event.FAILSAFE_LAND): _L,
     (_H, Event.FAILSAFE_LAND): _L,
+    # ---- blind descent: a LAND without a position estimate (Decision.blind); from MANUAL only
+    # where nobody else can fly (SupervisorParams.manual_fallback False)
+    (_T, Event.FAILSAFE_BLIND): _L,
+    (_M, Event.FAILSAFE_BLIND): _L,
+    (_H, Event.FAILSAFE_BLIND): _L,
+    (_L, Event.FAILSAFE_BLIND): _L,
+    (_P, Event.FAILSAFE_BLIND): _L,
     # ---- leave autonomy (pilot, operator, or a failsafe the stack cannot fly through)
     (_T, Event.PILOT_OVERRIDE): _P,
     (_M, Event.PILOT_OVERRIDE): _P,

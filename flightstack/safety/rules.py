@@ -39,19 +39,25 @@ class Action(IntEnum):
     """What a failsafe asks for, ordered by severity: the most severe active rule wins.
 
     The order follows what the stack can still do for the vehicle: WARN changes nothing; HOLD
-    stops the mission in place; LAND brings the vehicle down on the stack's own estimate; MANUAL
-    stops all autonomous commands and hands the vehicle to the safety pilot or to the vehicle's
-    own failsafe (used when the stack cannot command safely at all: a stalled loop, a lost link),
-    which is more severe than LAND because the stack gives up flying; EMERGENCY disarms (kills
-    the motors) and is latched, reserved for a vehicle that is already lost (flipped).
+    stops the mission in place; LAND brings the vehicle down on the stack's own estimate;
+    BLIND_DESCENT brings it down without any position estimate (level attitude, yaw held,
+    thrust from the hover-thrust estimate shaped by the accelerometer and, while valid, the
+    sonar: :mod:`flightstack.control.blind_descent`), used once the estimate cannot be trusted;
+    MANUAL stops all autonomous commands and hands the vehicle to the safety pilot or to the
+    vehicle's own failsafe (a stalled loop, a lost link), more severe because the stack gives up
+    flying; where nobody else can fly (the in-process simulator without a scripted pilot:
+    ``SupervisorParams.manual_fallback`` False) MANUAL becomes BLIND_DESCENT. EMERGENCY disarms
+    (kills the motors) and is latched: only the operator's confirmed kill asks for it, because in
+    the air the stack never stops the motors on its own.
     """
 
     NONE = 0
     WARN = 1
     HOLD = 2
     LAND = 3
-    MANUAL = 4
-    EMERGENCY = 5
+    BLIND_DESCENT = 4
+    MANUAL = 5
+    EMERGENCY = 6
 
 
 class ClearOn(Enum):
@@ -78,15 +84,21 @@ LINK_LOSS_ACTION: dict[str, Action] = {
 }
 
 #: What ``Supervisor.on_crash`` does in the air, per backend kind (see docs/safety.md). After a
-#: task crash the runtime cannot fly any more, so nothing autonomous (HOLD/LAND) is possible:
-#: real vehicles are handed to the pilot / the vehicle's own failsafe (MANUAL); the in-process
-#: simulator has nobody else to fly it, so its safe stop is a disarm (EMERGENCY).
+#: task crash the mission cannot go on: real vehicles are handed to the pilot / the vehicle's own
+#: failsafe (MANUAL); the in-process simulator hands over to its scripted pilot, or, with none
+#: (``manual_fallback`` False), the runtime's safe path flies a blind descent. Never a disarm in
+#: the air.
 CRASH_ACTION: dict[str, Action] = {
     "px4_companion_estimate": Action.MANUAL,
     "px4_vehicle_estimate": Action.MANUAL,
     "asctec": Action.MANUAL,
-    "sim": Action.EMERGENCY,
+    "sim": Action.MANUAL,
 }
+
+#: estimator health reasons that leave the height unknown: the estimate is then not trusted for
+#: position control (a frozen z flown by HOLD/LAND was a fly-away), unlike a flow-only loss,
+#: where the height stays measured and x/y dead-reckon for the short HOLD -> LAND that follows
+HEIGHT_REASONS: frozenset[str] = frozenset({"no_height", "range_lost", "dead_zone_timeout", "imu_stale", "no_imu"})
 
 BACKEND_KINDS: frozenset[str] = frozenset(LINK_LOSS_ACTION)
 
@@ -207,6 +219,8 @@ def estimator_unhealthy(i: SupervisorInputs, p: SupervisorParams) -> str | None:
         return "no estimate"
     if not est.healthy:
         return f"estimate unhealthy: {est.reason}" if est.reason else "estimate unhealthy"
+    if getattr(est, "integrity", ""):
+        return f"estimate failed integrity: {est.integrity}"
     if not (i.now_s - est.timestamp_s <= p.estimate_timeout_s):
         return f"estimate stale ({i.now_s - est.timestamp_s:.3f} s)"
     if not (i.flow_age_s <= p.flow_timeout_s):
@@ -219,6 +233,43 @@ def estimator_unhealthy(i: SupervisorInputs, p: SupervisorParams) -> str | None:
     s += est.roll_rad + est.pitch_rad + est.yaw_rad
     if not math.isfinite(s):
         return "estimate not finite"
+    return None
+
+
+def estimate_untrusted(i: SupervisorInputs, p: SupervisorParams) -> str | None:
+    """In the air, the estimate cannot be trusted for position control: it failed an integrity
+    monitor (``StateEstimate.integrity``), its height is unknown (:data:`HEIGHT_REASONS`), or it
+    is not finite. Latched for the flight: the stack never flies on it again."""
+    if i.on_ground:
+        return None
+    est = i.estimate
+    if est is None:
+        return "no estimate"
+    integrity = getattr(est, "integrity", "")
+    if integrity:
+        return f"integrity: {integrity}" + (f" ({est.reason})" if est.reason else "")
+    if not est.healthy and est.reason in HEIGHT_REASONS:
+        return f"height unknown: {est.reason}"
+    s = est.x_m + est.y_m + est.z_m + est.vx_m_s + est.vy_m_s + est.vz_m_s
+    if not math.isfinite(s):
+        return "estimate not finite"
+    return None
+
+
+def speed_exceeded(i: SupervisorInputs, p: SupervisorParams) -> str | None:
+    """The estimated speed is beyond what the mission flies plus a margin (``max_speed_m_s``,
+    ``max_vz_m_s``): either the vehicle is being blown away or the estimate diverged; in both
+    cases flying back on the estimate is not safe."""
+    if i.on_ground:
+        return None
+    est = i.estimate
+    if est is None:
+        return None
+    h = math.hypot(est.vx_m_s, est.vy_m_s)
+    if not (h <= p.max_speed_m_s):
+        return f"estimated speed {h:.2f} m/s > {p.max_speed_m_s:.2f}"
+    if not (abs(est.vz_m_s) <= p.max_vz_m_s):
+        return f"estimated vertical speed {est.vz_m_s:.2f} m/s beyond {p.max_vz_m_s:.2f}"
     return None
 
 
@@ -321,6 +372,24 @@ DEFAULT_RULES: tuple[Rule, ...] = (
         modes=AUTONOMOUS_MODES | {Mode.ARMED},
     ),
     Rule(
+        name="estimate_untrusted",
+        text="estimate failed integrity, height unknown or not finite: blind descent (latched)",
+        cond=estimate_untrusted,
+        action=Action.BLIND_DESCENT,
+        set_s=param("untrusted_set_s"),
+        clear_on=ClearOn.DISARM,
+        modes=AUTONOMOUS_MODES,
+    ),
+    Rule(
+        name="speed_exceeded",
+        text="estimated speed beyond the mission's limit plus a margin: blind descent (latched)",
+        cond=speed_exceeded,
+        action=Action.BLIND_DESCENT,
+        set_s=param("speed_set_s"),
+        clear_on=ClearOn.DISARM,
+        modes=AUTONOMOUS_MODES,
+    ),
+    Rule(
         name="imu_stale",
         text="no IMU samples: leave autonomy",
         cond=imu_stale,
@@ -346,7 +415,7 @@ DEFAULT_RULES: tuple[Rule, ...] = (
     ),
     Rule(
         name="geofence_breach",
-        text="outside the geofence: hold or land (configurable), land if it persists",
+        text="outside the geofence: blind descent (default; hold or land configurable)",
         cond=outside_fence,
         action=param("fence_action"),
         set_s=param("fence_set_s"),
@@ -358,9 +427,9 @@ DEFAULT_RULES: tuple[Rule, ...] = (
     ),
     Rule(
         name="attitude_exceeded",
-        text="roll or pitch beyond limits: emergency (kill)",
+        text="roll or pitch beyond limits: blind descent (level attitude; never a kill in the air)",
         cond=attitude_exceeded,
-        action=Action.EMERGENCY,
+        action=Action.BLIND_DESCENT,
         set_s=param("tilt_set_s"),
         clear_on=ClearOn.DISARM,
         modes=AUTONOMOUS_MODES,

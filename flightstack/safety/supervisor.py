@@ -99,11 +99,24 @@ class SupervisorParams:
     fence_y_min_m: float = -10.0
     fence_y_max_m: float = 10.0
     fence_alt_max_m: float = 5.0
-    #: HOLD (then LAND after fence_land_after_s) or LAND
-    fence_action: Action = Action.HOLD
+    #: BLIND_DESCENT (default: a breach measured on the estimate may be the estimate's fault, so
+    #: flying back on it is not trusted), HOLD (then LAND after fence_land_after_s) or LAND
+    fence_action: Action = Action.BLIND_DESCENT
     fence_set_s: float = 0.2
     fence_clear_s: float = 1.0
     fence_land_after_s: float = 10.0
+
+    # --- trust in the estimate (rules estimate_untrusted, speed_exceeded: blind descent, latched)
+    untrusted_set_s: float = 0.3
+    #: estimated horizontal / vertical speed limits [m/s]: the mission's fastest segment plus a
+    #: margin (runtime/build.py sets them from the mission)
+    max_speed_m_s: float = 4.0
+    max_vz_m_s: float = 2.0
+    speed_set_s: float = 0.3
+    #: someone else can fly when the stack hands over (MANUAL): the safety pilot or the
+    #: vehicle's own failsafe. False only for the in-process simulator with no scripted pilot,
+    #: where MANUAL becomes BLIND_DESCENT.
+    manual_fallback: bool = True
 
     # --- attitude: 60 deg is past anything a position loop commands (the AscTec LL limit is 52 deg)
     max_tilt_rad: float = 1.0471975511965976
@@ -151,7 +164,7 @@ class SupervisorParams:
             )
         for f in fields(self):
             v = getattr(self, f.name)
-            if f.name in ("backend_kind", "fence_action", "rc_loss_action"):
+            if f.name in ("backend_kind", "fence_action", "rc_loss_action", "manual_fallback"):
                 continue
             where = f"SupervisorParams.{f.name}"
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
@@ -165,15 +178,17 @@ class SupervisorParams:
             "link_timeout_s attitude_loop_timeout_s position_loop_timeout_s max_tilt_rad "
             "gate_max_tilt_rad gate_stick_centre_norm gate_max_speed_m_s gate_max_vz_m_s "
             "kill_confirm_window_s arm_confirm_timeout_s prearm_valid_s prearm_max_tilt_rad "
-            "battery_low_v fence_alt_max_m engage_timeout_s"
+            "battery_low_v fence_alt_max_m engage_timeout_s max_speed_m_s max_vz_m_s"
         ).split()
         for name in positive:
             if not getattr(self, name) > 0.0:
                 raise ConfigError("must be > 0", where=f"SupervisorParams.{name}")
         if not (self.fence_x_min_m < self.fence_x_max_m and self.fence_y_min_m < self.fence_y_max_m):
             raise ConfigError("fence min must be below max", where="SupervisorParams.fence_x/y_min_m")
-        if self.fence_action not in (Action.HOLD, Action.LAND):
-            raise ConfigError("must be HOLD or LAND", where="SupervisorParams.fence_action")
+        if self.fence_action not in (Action.HOLD, Action.LAND, Action.BLIND_DESCENT):
+            raise ConfigError("must be HOLD, LAND or BLIND_DESCENT", where="SupervisorParams.fence_action")
+        if not isinstance(self.manual_fallback, bool):
+            raise ConfigError("must be true or false", where="SupervisorParams.manual_fallback")
         if self.rc_loss_action not in (Action.NONE, Action.WARN, Action.HOLD, Action.LAND, Action.MANUAL):
             raise ConfigError(
                 "must be NONE, WARN, HOLD, LAND or MANUAL", where="SupervisorParams.rc_loss_action"
@@ -246,7 +261,8 @@ class Decision:
     """What the supervisor decided.
 
     ``autonomous`` is True only when the stack may send autonomous commands: TAKEOFF, MISSION,
-    HOLD or LAND with no pilot override. ``events`` are the new ``(event, detail)`` rows for the
+    HOLD or LAND with no pilot override. ``blind`` is True in a blind descent (mode LAND flown
+    without the position estimate; latched until disarmed). ``events`` are the new ``(event, detail)`` rows for the
     log's events file since the previous call. ``failsafes`` names the active rules; ``gate`` is
     the re-engagement gate's state in MANUAL ("" otherwise).
     """
@@ -259,11 +275,13 @@ class Decision:
     override: bool = False
     failsafes: tuple[str, ...] = ()
     gate: str = ""
+    blind: bool = False
 
 
 _FAILSAFE_EVENT: dict[Action, Event] = {
     Action.HOLD: Event.FAILSAFE_HOLD,
     Action.LAND: Event.FAILSAFE_LAND,
+    Action.BLIND_DESCENT: Event.FAILSAFE_BLIND,
     Action.MANUAL: Event.FAILSAFE_MANUAL,
     Action.EMERGENCY: Event.FAILSAFE_EMERGENCY,
 }
@@ -273,6 +291,9 @@ _FAILSAFE_EVENT: dict[Action, Event] = {
 _IN_FORCE: dict[Action, frozenset[Mode]] = {
     Action.HOLD: frozenset({Mode.HOLD, Mode.LAND, Mode.MANUAL, Mode.DISARMED, Mode.EMERGENCY}),
     Action.LAND: frozenset({Mode.LAND, Mode.MANUAL, Mode.DISARMED, Mode.EMERGENCY}),
+    # LAND satisfies it only once the descent is blind; MANUAL only with a manual fallback
+    # (Supervisor._blind_in_force)
+    Action.BLIND_DESCENT: frozenset({Mode.DISARMED, Mode.EMERGENCY}),
     Action.MANUAL: frozenset({Mode.MANUAL, Mode.DISARMED, Mode.EMERGENCY}),
     Action.EMERGENCY: frozenset({Mode.DISARMED, Mode.EMERGENCY}),
 }
@@ -339,6 +360,7 @@ class Supervisor:
         self._forced = Action.NONE
         self._forced_why: tuple[str, str] = ("", "")
         self._crashed = False
+        self._blind = False
         # pilot / vehicle override
         self._override = False
         self._rc_ov_prev = False
@@ -456,8 +478,8 @@ class Supervisor:
         The runtime cannot fly after a crash, so no autonomous action (HOLD/LAND) is possible.
         On the ground (ARMED) the vehicle disarms; in the air the action is
         :data:`flightstack.safety.rules.CRASH_ACTION` for the backend: MANUAL (stop commanding,
-        the pilot or the vehicle's own failsafe flies) on real vehicles, EMERGENCY (disarm) in the
-        in-process simulator, which has nobody else to fly it.
+        the pilot or the vehicle's own failsafe flies), or BLIND_DESCENT where nobody else can fly
+        (``manual_fallback`` False: the runtime's safe path flies it). Never a disarm in the air.
         """
         self._events = []
         try:
@@ -476,7 +498,8 @@ class Supervisor:
             if action > self._forced:
                 self._forced = action
                 self._forced_why = ("task_crash", detail)
-            if mode not in _IN_FORCE[action]:
+            action = self._effective_action()
+            if not self._in_force(action):
                 self._fire(_FAILSAFE_EVENT[action], reason)
         return self._decision()
 
@@ -536,8 +559,8 @@ class Supervisor:
 
         # 3 failsafe rules
         self._evaluate_rules(i, now)
-        action = self._action if self._action >= self._forced else self._forced
-        if action >= Action.HOLD and self._mode not in _IN_FORCE[action]:
+        action = self._effective_action()
+        if action >= Action.HOLD and not self._in_force(action):
             name, detail = self._winner if self._action >= self._forced else self._forced_why
             self._fire(_FAILSAFE_EVENT[action], f"{name}: {detail}")
 
@@ -566,6 +589,25 @@ class Supervisor:
 
         self._bad_streak = False
         return self._decision()
+
+    def _effective_action(self) -> Action:
+        action = self._action if self._action >= self._forced else self._forced
+        if action is Action.MANUAL and not self._p.manual_fallback:
+            # nobody else can fly: the stack brings the vehicle down itself
+            return Action.BLIND_DESCENT
+        if self._blind and Action.HOLD <= action < Action.BLIND_DESCENT:
+            return Action.BLIND_DESCENT  # latched: never back onto the estimate this flight
+        return action
+
+    def _in_force(self, action: Action) -> bool:
+        mode = self._mode
+        if action is Action.BLIND_DESCENT:
+            if mode in (Mode.DISARMED, Mode.EMERGENCY):
+                return True
+            if mode is Mode.LAND and self._blind:
+                return True
+            return mode is Mode.MANUAL and self._p.manual_fallback
+        return mode in _IN_FORCE[action]
 
     def _evaluate_rules(self, i: SupervisorInputs, now: float) -> None:
         p = self._p
@@ -648,6 +690,8 @@ class Supervisor:
         p = self._p
         if self._crashed:
             return "crashed", "a task crashed, the stack cannot fly"
+        if self._blind:
+            return "untrusted", "the estimate is not trusted this flight (blind descent)"
         if action >= Action.MANUAL:
             return "failsafe", f"failsafe {self._winner[0] or 'forced'} active"
         if not i.armed:
@@ -806,7 +850,7 @@ class Supervisor:
             if self._override:
                 self._refuse(event, "pilot override active")
                 return self._decision()
-        elif event is Event.DISARM and mode in (Mode.LAND, Mode.MANUAL):
+        elif event is Event.DISARM and mode in (Mode.LAND, Mode.MANUAL, Mode.TAKEOFF):
             li = self._last_inputs
             if li is not None and li.armed and not li.on_ground:
                 self._refuse(event, "airborne: use operator kill")
@@ -839,8 +883,13 @@ class Supervisor:
         if new is None:
             self._refuse(event, "no transition")
             return False
+        if event is Event.FAILSAFE_BLIND and new is Mode.LAND and not self._blind:
+            self._blind = True
+            if new is old:
+                self._events.append(("mode", f"{old.value}->{new.value}: blind descent: {reason}"))
+                self._reason = reason
         if new is not old:
-            self._enter(old, new, event, reason)
+            self._enter(old, new, event, reason if event is not Event.FAILSAFE_BLIND else f"blind descent: {reason}")
         return True
 
     def _enter(self, old: Mode, new: Mode, event: Event, reason: str) -> None:
@@ -883,6 +932,7 @@ class Supervisor:
             self._forced_why = ("", "")
         self._mission_done = False
         self._land_latched = False
+        self._blind = False
         self._kill_req_s = None
         self._prearm_ok_s = None
         self._armed_seen = False
@@ -911,8 +961,9 @@ class Supervisor:
 
     def _decision(self) -> Decision:
         mode = self._mode
-        action = self._action if self._action >= self._forced else self._forced
+        action = self._effective_action()
         autonomous = mode in AUTONOMOUS_MODES and not self._override
+        blind = self._blind and mode is Mode.LAND
         c = self._cached
         if (
             not self._events
@@ -924,6 +975,7 @@ class Supervisor:
             and c.failsafes is self._fs_names
             and c.gate == self._gate_status
             and c.reason is self._reason
+            and c.blind is blind
         ):
             return c
         d = Decision(
@@ -935,6 +987,7 @@ class Supervisor:
             override=self._override,
             failsafes=self._fs_names,
             gate=self._gate_status,
+            blind=blind,
         )
         self._cached = d if not self._events else None
         return d

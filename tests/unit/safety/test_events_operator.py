@@ -232,19 +232,24 @@ def test_kill_confirm_without_a_request_is_refused() -> None:
         ("px4_companion_estimate", Mode.MANUAL),
         ("px4_vehicle_estimate", Mode.MANUAL),
         ("asctec", Mode.MANUAL),
-        ("sim", Mode.EMERGENCY),
+        ("sim", Mode.MANUAL),
+        ("sim-nopilot", Mode.LAND),
     ],
 )
 def test_task_crash_in_the_air_takes_the_backend_safe_path_and_never_resumes(
     backend_kind: str, mode: Mode
 ) -> None:
-    # given a vehicle flying its mission
-    w = make_world(backend_kind=backend_kind)
+    # given a vehicle flying its mission (the simulator without a pilot: nobody else can fly)
+    if backend_kind == "sim-nopilot":
+        w = make_world(backend_kind="sim", manual_fallback=False)
+    else:
+        w = make_world(backend_kind=backend_kind)
     fly_to_mission(w)
     # when a runtime task crashes
     d = w.sup.on_crash(w.now_s, "estimator task: ZeroDivisionError")
-    # then the backend's safe path, nothing autonomous
-    assert d.mode is mode and not d.autonomous
+    # then the backend's safe path: nothing autonomous, or (nobody else can fly) the blind
+    # descent the runtime's safe path flies
+    assert d.mode is mode and (d.blind if mode is Mode.LAND else not d.autonomous)
     assert ("crash", "estimator task: ZeroDivisionError") in d.events
     assert "task crash" in d.reason
     # and even a perfect pilot release never re-engages
@@ -252,7 +257,7 @@ def test_task_crash_in_the_air_takes_the_backend_safe_path_and_never_resumes(
     w.run_for(1.0)
     w.rc_override = False
     d = w.run_for(5.0)
-    assert d.mode is mode and not d.autonomous
+    assert d.mode is mode and (d.blind if mode is Mode.LAND else not d.autonomous)
     if mode is Mode.MANUAL:
         assert d.gate == "waiting: a task crashed, the stack cannot fly"
 

@@ -48,10 +48,11 @@ def test_table_keys_and_values_are_modes_and_events() -> None:
 
 
 def test_table_design_invariants() -> None:
-    # no way out of MANUAL into autonomy except through the gate
+    # no way out of MANUAL into autonomy except through the gate, or a blind descent (raised
+    # only where nobody else can fly: SupervisorParams.manual_fallback False)
     for (src, ev), dst in TRANSITIONS.items():
         if src is Mode.MANUAL and dst in AUTONOMOUS_MODES:
-            assert ev is Event.GATE_OPEN and dst is Mode.HOLD
+            assert (ev, dst) in ((Event.GATE_OPEN, Mode.HOLD), (Event.FAILSAFE_BLIND, Mode.LAND))
     # the mission resumes only from HOLD, and only on RESUME or FAILSAFE_CLEARED
     into_mission = {
         (s, e) for (s, e), d in TRANSITIONS.items() if d is Mode.MISSION and s is not Mode.MISSION

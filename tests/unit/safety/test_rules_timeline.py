@@ -131,15 +131,70 @@ def test_estimate_stops_updating_holds() -> None:
     assert "estimate stale" in d.reason
 
 
-def test_non_finite_estimate_holds() -> None:
+def test_non_finite_estimate_is_never_flown_again_blind_descent() -> None:
     # given a vehicle flying its mission
     w = make_world()
     fly_to_mission(w)
     # when the estimate goes NaN
     w.est_kw = {"vx_m_s": math.nan}
-    _, d = w.run_until(is_mode(Mode.HOLD), limit_s=1.0)
-    # then HOLD
-    assert "not finite" in d.reason
+    _, d = w.run_until(is_mode(Mode.LAND), limit_s=1.0)
+    # then a blind descent (no HOLD on an estimate that is not finite), latched
+    assert d.blind and d.action is Action.BLIND_DESCENT and "not finite" in d.reason
+    w.est_kw = {}
+    d = w.run_for(3.0)
+    assert d.mode is Mode.LAND and d.blind
+
+
+def test_integrity_failure_latches_blind_descent_and_the_gate_stays_shut() -> None:
+    # given a vehicle flying its mission
+    w = make_world()
+    fly_to_mission(w)
+    # when the estimator flags an integrity failure for one tick only
+    w.est_kw = {"integrity": "kinematics", "healthy": False, "reason": "kinematics"}
+    t0 = w.now_s
+    t_b, d = w.run_until(lambda d: d.blind, limit_s=1.0)
+    assert t_b - t0 == pytest.approx(w.sup.params.untrusted_set_s, abs=TICK)
+    w.est_kw = {}
+    # then the blind descent holds even when the estimate looks good again, and a pilot's
+    # take-over and release never re-opens the gate this flight
+    w.rc_override = True
+    d = w.run_for(1.0)
+    assert d.mode is Mode.MANUAL
+    w.rc_override = False
+    d = w.run_for(5.0)
+    assert d.mode is Mode.MANUAL and "not trusted" in d.gate
+
+
+def test_height_unknown_is_untrusted_but_flow_loss_is_a_hold() -> None:
+    w = make_world()
+    fly_to_mission(w)
+    w.est_kw = {"healthy": False, "reason": "range_lost"}
+    _, d = w.run_until(lambda d: d.blind, limit_s=1.0)
+    assert "height unknown" in d.reason
+    w2 = make_world()
+    fly_to_mission(w2)
+    w2.est_kw = {"healthy": False, "reason": "flow_lost"}
+    _, d2 = w2.run_until(is_mode(Mode.HOLD), limit_s=1.0)
+    assert not d2.blind
+
+
+def test_speed_beyond_the_mission_limit_is_a_blind_descent() -> None:
+    w = make_world(max_speed_m_s=2.0)
+    fly_to_mission(w)
+    w.est_kw = {"vx_m_s": 9.0}
+    _, d = w.run_until(lambda d: d.blind, limit_s=1.0)
+    assert d.mode is Mode.LAND and "estimated speed" in d.reason
+
+
+def test_manual_without_a_fallback_becomes_blind_descent() -> None:
+    # given the in-process simulator with no scripted pilot
+    w = make_world(manual_fallback=False)
+    fly_to_mission(w)
+    # when the link to the vehicle is lost (MANUAL on most backends)
+    w.imu_stopped_at_s = w.now_s - 1.0
+    d = w.tick()
+    # then the stack descends blind instead of handing over to nobody
+    assert d.mode is Mode.LAND and d.blind and d.autonomous
 
 
 def test_low_flow_quality_below_sonar_minimum_during_takeoff_is_not_a_fault() -> None:
@@ -314,9 +369,19 @@ def test_attitude_loop_not_run_by_the_stack_is_not_checked() -> None:
 # ----------------------------------------------------------------------------- geofence
 
 
-def test_geofence_breach_holds_then_lands_if_still_outside() -> None:
-    # given a vehicle flying near the fence edge (default action HOLD)
+def test_geofence_breach_is_a_blind_descent_by_default() -> None:
+    # given a vehicle flying its mission (default fence action: the breach is measured on the
+    # estimate, which may itself be wrong)
     w = make_world()
+    fly_to_mission(w)
+    w.est_kw = {"x_m": w.sup.params.fence_x_max_m + 0.2}
+    _, d = w.run_until(is_mode(Mode.LAND), limit_s=1.0)
+    assert d.blind and "outside fence" in d.reason
+
+
+def test_geofence_breach_holds_then_lands_if_still_outside() -> None:
+    # given a vehicle flying near the fence edge (fence action HOLD)
+    w = make_world(fence_action=Action.HOLD)
     fly_to_mission(w)
     p = w.sup.params
     # when the estimate crosses the fence
@@ -343,8 +408,8 @@ def test_geofence_breach_lands_when_configured() -> None:
 
 
 def test_geofence_ceiling_breach_holds_and_clears_when_back_inside() -> None:
-    # given a vehicle flying its mission
-    w = make_world()
+    # given a vehicle flying its mission (fence action HOLD)
+    w = make_world(fence_action=Action.HOLD)
     fly_to_mission(w)
     p = w.sup.params
     # when it climbs above the fence ceiling, then comes back down
@@ -361,7 +426,7 @@ def test_geofence_ceiling_breach_holds_and_clears_when_back_inside() -> None:
 # ----------------------------------------------------------------------------- attitude
 
 
-def test_attitude_beyond_limits_is_emergency_and_latched() -> None:
+def test_attitude_beyond_limits_is_a_latched_blind_descent_never_a_kill() -> None:
     # given a vehicle flying its mission
     w = make_world()
     fly_to_mission(w)
@@ -369,15 +434,15 @@ def test_attitude_beyond_limits_is_emergency_and_latched() -> None:
     # when it rolls past the limit (flipping)
     t0 = w.now_s
     w.est_kw = {"roll_rad": p.max_tilt_rad + 0.2}
-    t_e, d = w.run_until(is_mode(Mode.EMERGENCY), limit_s=1.0)
-    # then EMERGENCY after the set time: no autonomous commands, the runtime disarms
+    t_e, d = w.run_until(lambda d: d.blind, limit_s=1.0)
+    # then a blind descent after the set time (level attitude: the recovery), never a disarm
     assert t_e - t0 == pytest.approx(p.tilt_set_s, abs=TICK)
-    assert d.action is Action.EMERGENCY and not d.autonomous
-    # and it stays there whatever happens next
+    assert d.mode is Mode.LAND and d.action is Action.BLIND_DESCENT and d.autonomous
+    # and it stays there whatever happens next; a DISARM in the air is refused
     w.est_kw = {}
     d = w.run_for(2.0)
-    assert d.mode is Mode.EMERGENCY and d.action is Action.EMERGENCY
-    assert w.handle(Event.DISARM).mode is Mode.EMERGENCY
+    assert d.mode is Mode.LAND and d.blind
+    assert w.handle(Event.DISARM).mode is Mode.LAND
 
 
 def test_short_tilt_spike_is_not_an_emergency() -> None:
@@ -488,7 +553,7 @@ def test_rc_lost_action_is_configurable() -> None:
 
 def test_most_severe_active_action_wins() -> None:
     # given a vehicle flying its mission
-    w = make_world(backend_kind="asctec")
+    w = make_world(backend_kind="asctec", fence_action=Action.HOLD)
     fly_to_mission(w)
     p = w.sup.params
     # when the fence (HOLD) and the battery (LAND) trip together
@@ -521,7 +586,7 @@ def test_failsafe_while_armed_on_the_ground_disarms() -> None:
 
 def test_each_failsafe_is_logged_once_not_every_tick() -> None:
     # given a vehicle holding for a persistent fence breach
-    w = make_world()
+    w = make_world(fence_action=Action.HOLD)
     fly_to_mission(w)
     w.est_kw = {"x_m": 12.0}
     # when 5 s pass
