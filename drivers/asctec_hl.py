@@ -51,6 +51,7 @@ from drivers.asctec_ll import (
     crc16,
     wrap_pi,
 )
+from drivers.crc import crc16_asctec as crc16_fast
 from flightstack.core.errors import ConfigError
 
 HOST_PREAMBLE = b"a*>"
@@ -283,14 +284,31 @@ _DECODERS: dict[int, Callable[[bytes], HlMessage]] = {
 # ----------------------------------------------------------------------------- parsers
 
 
-class _Framer:
-    """Shared frame hunter for both directions: preamble, size, id[, flag], payload, CRC."""
+# The largest payload an HL packet we do not decode may declare. ETH's HL_interface.h packets are
+# all well below it (the largest, HLI_GPS / HLI_EXT_POSITION, are under 64 B); a size byte above it
+# is rejected without a CRC, which bounds the work a hostile stream (nested ``FF 09 FF`` preambles
+# whose 255-byte "frames" each need a CRC) can cause per byte (issue 20 item 6).
+MAX_UNKNOWN_PAYLOAD_B = 128
 
-    def __init__(self, preamble: bytes, has_flag: bool) -> None:
+class _Framer:
+    """Shared frame hunter for both directions: preamble, size, id[, flag], payload, CRC.
+
+    Work per input byte is bounded whatever arrives: the scan keeps an index into the buffer and
+    trims it once per call (no per-candidate copy of the tail), a candidate whose declared size
+    cannot be right (not the struct size of a known id, or above ``MAX_UNKNOWN_PAYLOAD_B``) is
+    rejected without a CRC, and the CRC runs in C (:func:`drivers.crc.crc16_asctec`).
+    """
+
+    def __init__(
+        self, preamble: bytes, has_flag: bool, expected_len: dict[int, int], *, strict_known: bool
+    ) -> None:
         self._buf = bytearray()
         self._pre = preamble
         self._np = len(preamble)
         self._flag = has_flag
+        self._expected = expected_len
+        # the device side passes wrong-length frames on (its caller counts them as bad_length)
+        self._strict = strict_known
         self.stats = ParserStats()
 
     @property
@@ -306,8 +324,14 @@ class _Framer:
         pre = self._pre
         np_ = self._np
         hdr = np_ + (3 if self._flag else 2)  # preamble + size + id (+ flag)
+        id_at = np_ + 1
+        expected = self._expected
+        strict = self._strict
+        find = buf.find
+        n = len(buf)
+        pos = 0
         while True:
-            i = buf.find(pre)
+            i = find(pre, pos)
             if i < 0:
                 # keep a possible partial preamble at the end
                 keep = 0
@@ -315,30 +339,37 @@ class _Framer:
                     if buf.endswith(pre[:k]):
                         keep = k
                         break
-                st.garbage_bytes += len(buf) - keep
-                del buf[: len(buf) - keep]
+                st.garbage_bytes += n - keep - pos
+                pos = n - keep
                 break
-            if i:
-                st.garbage_bytes += i
-                del buf[:i]
-            n = len(buf)
-            if n < hdr:
+            st.garbage_bytes += i - pos
+            pos = i
+            if n - i < hdr:
                 break
-            size = buf[np_]
-            total = hdr + size + 2
-            if n < total:
-                break
-            body = bytes(buf[np_ + 1 : hdr + size])  # id [flag] payload
-            crc_rx = buf[hdr + size] | (buf[hdr + size + 1] << 8)
-            if crc16(body) != crc_rx:
-                st.crc_errors += 1
-                del buf[:1]
+            size = buf[i + np_]
+            exp = expected.get(buf[i + id_at])
+            if (exp is None and size > MAX_UNKNOWN_PAYLOAD_B) or (
+                strict and exp is not None and size != exp
+            ):
+                st.bad_length += 1
+                pos = i + 1
                 continue
-            del buf[:total]
+            total = hdr + size + 2
+            if n - i < total:
+                break
+            end = i + hdr + size
+            body = buf[i + np_ + 1 : end]  # id [flag] payload
+            if crc16_fast(body) != (buf[end] | (buf[end + 1] << 8)):
+                st.crc_errors += 1
+                pos = i + 1
+                continue
+            pos = i + total
             if self._flag:
-                out.append((body[0], body[1], body[2:]))
+                out.append((body[0], body[1], bytes(body[2:])))
             else:
-                out.append((body[0], 0, body[1:]))
+                out.append((body[0], 0, bytes(body[1:])))
+        if pos:
+            del buf[:pos]
         return out
 
 
@@ -346,7 +377,9 @@ class HlHostParser:
     """Parses the HLP -> host stream. Never raises on wire content; drops and counts bad frames."""
 
     def __init__(self) -> None:
-        self._framer = _Framer(DEVICE_PREAMBLE, has_flag=False)
+        self._framer = _Framer(
+            DEVICE_PREAMBLE, has_flag=False, expected_len=EXPECTED_LEN_B, strict_known=True
+        )
 
     @property
     def stats(self) -> ParserStats:
@@ -397,7 +430,9 @@ class HlDeviceParser:
     the firmware registers fixed-size receive buffers per packet id (see ``HOST_EXPECTED_LEN_B``)."""
 
     def __init__(self) -> None:
-        self._framer = _Framer(HOST_PREAMBLE, has_flag=True)
+        self._framer = _Framer(
+            HOST_PREAMBLE, has_flag=True, expected_len=HOST_EXPECTED_LEN_B, strict_known=False
+        )
 
     @property
     def stats(self) -> ParserStats:

@@ -35,13 +35,16 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import hashlib
 import math
+import re
 import struct
 from collections.abc import Callable
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from drivers.crc import MAVLINK_CRC_SEED, crc16_reflected
 from flightstack.core.bus import Latest
 from flightstack.core.errors import BackendUnreachable
 from flightstack.core.types import FlowSample, RangeSample
@@ -57,11 +60,25 @@ RANGE_MAX_M = 5.0
 # Two flow messages carrying the same sonar reading map to times this close.
 _SAME_SONAR_READING_S = 0.005
 _READ_CHUNK = 4096
+_UDP_MAX_B = 65535
 # Bounded drain per readiness callback so one chatty link cannot starve the event loop.
 _MAX_READS_PER_WAKEUP = 64
+# At most this many bytes are decoded per readiness callback (about 2 ms of the decoder's worst
+# case, ~2 MB/s on crafted input; see flightstack/bench.py "decoders")...
+_MAX_DECODE_PER_WAKEUP_B = 4096
+# ...and at most this many per second: a PX4FLOW sends under 20 kB/s (OPTICAL_FLOW_RAD, legacy
+# OPTICAL_FLOW and DISTANCE_SENSOR at 100-400 Hz), so 10x that leaves a margin and bounds the
+# decoder's share of a core under a flood to ~10 % in the worst case.
+DEFAULT_DECODE_BUDGET_B_S = 200_000.0
+_BUDGET_BURST_S = 0.1
+# Signing: a new stream's first timestamp may lag the newest one seen by one minute (units of
+# 10 us, as pymavlink and the MAVLink signing guide); at most this many signed streams are tracked.
+_SIGNING_NEW_STREAM_WINDOW = 60 * 100_000
+_MAX_SIGNED_STREAMS = 64  # bucket depth: this much of the budget may come at once
 # MAVLink framing (mavlink.io/en/guide/serialization.html): start byte, then header + payload + CRC
 _MAGIC_V1 = 0xFE
 _MAGIC_V2 = 0xFD
+_MAGIC_RE = re.compile(b"[\xfd\xfe]")
 _V1_OVERHEAD = 6 + 2
 _V2_OVERHEAD = 10 + 2
 _V2_SIGNATURE_LEN = 13
@@ -69,6 +86,24 @@ _V2_IFLAG_SIGNED = 0x01
 MAV_TYPE_ONBOARD_CONTROLLER = 18
 MAV_AUTOPILOT_INVALID = 8
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
+# message id -> (CRC_EXTRA, full payload size) for every message of the dialect: a header naming
+# an unknown id, or a length above the message's size, is no frame (checked before any CRC)
+_USED_IDS = frozenset(
+    (
+        mavlink2.MAVLINK_MSG_ID_OPTICAL_FLOW_RAD,
+        mavlink2.MAVLINK_MSG_ID_OPTICAL_FLOW,
+        mavlink2.MAVLINK_MSG_ID_DISTANCE_SENSOR,
+    )
+)
+# Messages we do not use are CRC-checked (to skip them whole and count them) only up to this
+# payload length: what a PX4FLOW sends besides flow and range (HEARTBEAT, PARAM_VALUE, DEBUG_VECT,
+# STATUSTEXT, ...) is shorter. A longer one is treated as a false start (its bytes count as
+# bad_bytes), so a crafted stream of long-message headers costs at most a 64-byte CRC per candidate.
+_MAX_OTHER_CHECKED_LEN = 64
+_MSG_INFO: dict[int, tuple[int, int]] = {
+    mid: (cls.crc_extra, min(cls.unpacker.size, 255 if mid in _USED_IDS else _MAX_OTHER_CHECKED_LEN))
+    for mid, cls in mavlink2.mavlink_map.items()
+}
 
 
 def _rotate(x: float, y: float, yaw_rad: float) -> tuple[float, float]:
@@ -235,10 +270,28 @@ class Px4FlowMavlinkDecoder:
         Only flow messages with this ``sensor_id`` (None: any).
     """
 
-    def __init__(self, *, rotation_yaw_rad: float = 0.0, sensor_id: int | None = None) -> None:
+    def __init__(
+        self,
+        *,
+        rotation_yaw_rad: float = 0.0,
+        sensor_id: int | None = None,
+        system_id: int | None = None,
+        component_id: int | None = None,
+        signing_key: bytes | None = None,
+    ) -> None:
         self.rotation_yaw_rad = rotation_yaw_rad
         self.sensor_id = sensor_id
+        self.system_id = system_id
+        self.component_id = component_id
         self._mav = self._new_parser()
+        # MAVLink 2 signing (mavlink.io/en/guide/message_signing.html): with a key, unsigned
+        # frames and frames with a wrong signature or a replayed timestamp are refused and counted
+        # as bad_signature. Checked here, not by pymavlink's decode: that one records a stream's
+        # timestamp before it checks the signature, so one forged frame with a far-future
+        # timestamp would lock the real sensor out.
+        self._key = bytes(signing_key) if signing_key is not None else None
+        self._stream_ts: dict[tuple[int, int, int], int] = {}
+        self._max_ts = 0
         self._buf = bytearray()
         self._seen_rad = False
         self._seen_distance_sensor = False
@@ -251,7 +304,7 @@ class Px4FlowMavlinkDecoder:
                 "bytes", "messages", "bad_data", "bad_bytes", "optical_flow_rad", "optical_flow",
                 "optical_flow_ignored", "optical_flow_no_distance", "distance_sensor",
                 "distance_sensor_not_down", "range_from_flow", "range_duplicates", "other_sensor_id",
-                "other_messages", "nonfinite_values",
+                "other_messages", "nonfinite_values", "other_system", "bad_signature",
             ),
             0,
         )
@@ -301,12 +354,19 @@ class Px4FlowMavlinkDecoder:
         return out
 
     def _frames(self, data: bytes) -> list[Any]:
-        """Framing with byte-wise resynchronisation.
+        """Framing with byte-wise resynchronisation and bounded work per byte.
 
         pymavlink's own robust parser drops a whole claimed frame length on a bad CRC, so a
         truncated frame swallows the good one behind it. Here a candidate that fails (bad CRC,
         a length running into the next frame, an ID we cannot check) costs only its start byte:
         the scan resumes right after it, and the next real frame is found.
+
+        Cost on hostile input (issue 20 item 6): a start byte is found by a C search; a candidate
+        whose header cannot be a frame (unknown message id, a length above that message's size,
+        undefined incompatibility flags) is rejected from its header alone; the CRC runs in C
+        (:mod:`drivers.crc`); only CRC-valid frames of the messages we use reach pymavlink's
+        ``decode`` (signature check, unpacking). Frames from another system or component than the
+        configured ones are dropped and counted after their CRC.
         """
         n = self._n
         buf = self._buf
@@ -314,40 +374,113 @@ class Px4FlowMavlinkDecoder:
         msgs: list[Any] = []
         i = 0
         end = len(buf)
+        search = _MAGIC_RE.search
+        sysid = self.system_id
+        bad = bad_b = 0  # bad_data, bad_bytes: local while scanning (the hot path on garbage)
+        compid = self.component_id
         while i < end:
             c = buf[i]
             if c != _MAGIC_V2 and c != _MAGIC_V1:
-                j = i + 1
-                while j < end and buf[j] != _MAGIC_V2 and buf[j] != _MAGIC_V1:
-                    j += 1
-                n["bad_data"] += 1
-                n["bad_bytes"] += j - i
+                m = search(buf, i + 1)
+                j = m.start() if m is not None else end
+                bad += 1
+                bad_b += j - i
                 i = j
                 continue
             if c == _MAGIC_V1:
-                if end - i < 2:
+                if end - i < 6:
                     break
-                total = _V1_OVERHEAD + buf[i + 1]
+                mlen = buf[i + 1]
+                msg_id = buf[i + 5]
+                src_sys, src_comp = buf[i + 3], buf[i + 4]
+                sig = 0
+                hdr = 6
             else:
-                if end - i < 3:
+                if end - i < 10:
                     break
-                signed = buf[i + 2] & _V2_IFLAG_SIGNED
-                total = _V2_OVERHEAD + buf[i + 1] + (_V2_SIGNATURE_LEN if signed else 0)
+                mlen = buf[i + 1]
+                iflags = buf[i + 2]
+                if iflags & ~_V2_IFLAG_SIGNED:
+                    bad += 1
+                    bad_b += 1
+                    i += 1
+                    continue
+                msg_id = buf[i + 7] | (buf[i + 8] << 8) | (buf[i + 9] << 16)
+                src_sys, src_comp = buf[i + 5], buf[i + 6]
+                sig = _V2_SIGNATURE_LEN if iflags & _V2_IFLAG_SIGNED else 0
+                hdr = 10
+            info = _MSG_INFO.get(msg_id)
+            if info is None or mlen > info[1] or mlen == 0:  # no message has an empty payload
+                bad += 1
+                bad_b += 1
+                i += 1
+                continue
+            total = hdr + mlen + 2 + sig
             if end - i < total:
                 break  # wait for the rest of this frame
+            crc_at = i + hdr + mlen
+            body = buf[i + 1 : crc_at]
+            body.append(info[0])
+            if crc16_reflected(body, MAVLINK_CRC_SEED) != (buf[crc_at] | (buf[crc_at + 1] << 8)):
+                bad += 1
+                bad_b += 1
+                i += 1
+                continue
+            if (sysid is not None and src_sys != sysid) or (compid is not None and src_comp != compid):
+                n["other_system"] += 1
+                i += total
+                continue
+            if self._key is not None and not self._signature_ok(buf, i, total, sig, src_sys, src_comp):
+                n["bad_signature"] += 1
+                i += total  # a whole, CRC-valid frame: not a false start
+                continue
+            if msg_id not in _USED_IDS:
+                n["messages"] += 1
+                n["other_messages"] += 1
+                i += total
+                continue
             try:
                 msg = self._mav.decode(bytearray(buf[i:i + total]))
             except (mavlink2.MAVError, struct.error, ValueError, IndexError, TypeError):
                 msg = None
             if msg is None or msg.get_type().startswith("UNKNOWN"):
-                n["bad_data"] += 1
-                n["bad_bytes"] += 1
+                bad += 1
+                bad_b += 1
                 i += 1
                 continue
             msgs.append(msg)
             i += total
-        del buf[:i]
+        if i:
+            del buf[:i]
+        n["bad_data"] += bad
+        n["bad_bytes"] += bad_b
         return msgs
+
+    def _signature_ok(
+        self, buf: bytearray, i: int, total: int, sig: int, src_sys: int, src_comp: int
+    ) -> bool:
+        """MAVLink 2 signature of the frame at ``buf[i:i+total]``: the key's SHA-256 over the frame
+        up to the signature's own 6 bytes, then a timestamp newer than the stream's last one."""
+        if not sig:
+            return False
+        key = self._key
+        assert key is not None
+        frame_end = i + total
+        if hashlib.sha256(key + bytes(buf[i:frame_end - 6])).digest()[:6] != buf[frame_end - 6:frame_end]:
+            return False
+        link_id = buf[frame_end - 13]
+        ts = int.from_bytes(buf[frame_end - 12:frame_end - 6], "little")
+        stream = (link_id, src_sys, src_comp)
+        last = self._stream_ts.get(stream)
+        if last is not None:
+            if ts <= last:
+                return False  # replayed
+        elif ts + _SIGNING_NEW_STREAM_WINDOW < self._max_ts or len(self._stream_ts) >= _MAX_SIGNED_STREAMS:
+            return False
+        self._stream_ts[stream] = ts
+        if ts > self._max_ts:
+            self._max_ts = ts
+        return True
 
     def _wanted(self, msg: Any) -> bool:
         if self.sensor_id is not None and int(msg.sensor_id) != self.sensor_id:
@@ -435,14 +568,27 @@ class Px4FlowMavlinkSource:
 
     def __init__(self, url: str, clock: Callable[[], float], latency_s: float = 0.0, *, baud: int = 115200,
                  rotation_yaw_rad: float = 0.0, heartbeat_period_s: float | None = 1.0,
-                 reconnect_delay_s: float = 1.0) -> None:
+                 reconnect_delay_s: float = 1.0, system_id: int | None = None,
+                 component_id: int | None = None, signing_key: bytes | None = None,
+                 decode_budget_b_s: float = DEFAULT_DECODE_BUDGET_B_S) -> None:
+        if not (decode_budget_b_s > 0 and math.isfinite(decode_budget_b_s)):
+            raise ValueError(f"decode_budget_b_s must be a positive number, got {decode_budget_b_s!r}")
         self.url = url
         self._clock = clock
         self.latency_s = latency_s
         self.baud = baud
         self.heartbeat_period_s = heartbeat_period_s
         self.reconnect_delay_s = reconnect_delay_s
-        self.decoder = Px4FlowMavlinkDecoder(rotation_yaw_rad=rotation_yaw_rad)
+        self.decoder = Px4FlowMavlinkDecoder(
+            rotation_yaw_rad=rotation_yaw_rad, system_id=system_id, component_id=component_id,
+            signing_key=signing_key,
+        )
+        self._signing_key = signing_key
+        self.decode_budget_b_s = float(decode_budget_b_s)
+        self._tokens_b = float(decode_budget_b_s) * _BUDGET_BURST_S
+        self._tokens_t_s: float | None = None
+        self._sock: Any = None  # UDP: read and answer the socket ourselves (see _on_readable)
+        self._peer: Any = None
         self.flow: Latest[FlowSample] = Latest()
         self.range: Latest[RangeSample] = Latest()
         self._conn: Any = None
@@ -452,7 +598,7 @@ class Px4FlowMavlinkSource:
         self._io_failed = False
         self._wake = asyncio.Event()  # set on close() and on an I/O failure
         self._n = dict.fromkeys(("reads", "io_errors", "reconnects", "heartbeats", "flow_published",
-                                 "range_published"), 0)
+                                 "range_published", "dropped_reads", "dropped_bytes", "peer_changes"), 0)
 
     async def connect(self) -> None:
         """Open the link. Raises BackendUnreachable when it cannot be opened."""
@@ -470,6 +616,15 @@ class Px4FlowMavlinkSource:
         fd = conn.fd if conn.fd is not None else conn.port.fileno()
         self._conn = conn
         self._fd = fd
+        self._sock = conn.port if isinstance(conn, mavutil.mavudp) else None
+        self._udp_server = bool(getattr(conn, "udp_server", False))
+        self._peer = None if self._udp_server else getattr(conn, "destination_addr", None)
+        if self._signing_key is not None:
+            # our heartbeats are signed with the same key (link id 0)
+            conn.mav.signing.secret_key = bytes(self._signing_key)
+            conn.mav.signing.link_id = 0
+            conn.mav.signing.sign_outgoing = True
+            conn.mav.signing.timestamp = 0
         self._loop = asyncio.get_running_loop()
         self._io_failed = False
         self._loop.add_reader(fd, self._on_readable)
@@ -533,18 +688,58 @@ class Px4FlowMavlinkSource:
         if self.heartbeat_period_s is None or self._conn is None:
             return
         try:
-            self._conn.mav.heartbeat_send(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            if self._sock is not None:
+                # UDP: only to the peer whose frames we accepted (pymavlink's udpin answers every
+                # address that ever sent a datagram), or the udpout destination
+                if self._peer is None:
+                    return
+                mav = self._conn.mav
+                msg = mav.heartbeat_encode(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, 0)
+                self._sock.sendto(msg.pack(mav), self._peer)
+            else:
+                self._conn.mav.heartbeat_send(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, 0)
             self._n["heartbeats"] += 1
         except OSError:
             self._n["io_errors"] += 1
 
+    def _take_tokens(self, n_b: int) -> bool:
+        """Decode budget (token bucket on the flight clock): True if ``n_b`` bytes may be decoded."""
+        now = self._clock()
+        last = self._tokens_t_s
+        self._tokens_t_s = now
+        cap = self.decode_budget_b_s * _BUDGET_BURST_S
+        if last is not None and now > last:
+            self._tokens_b = min(cap, self._tokens_b + (now - last) * self.decode_budget_b_s)
+        if self._tokens_b < n_b:
+            return False
+        self._tokens_b -= n_b
+        return True
+
     def _on_readable(self) -> None:
+        """Read what the kernel has, decode within the budget, drop (and count) the rest.
+
+        Bounded per wake-up: at most ``_MAX_READS_PER_WAKEUP`` reads and ``_MAX_DECODE_PER_WAKEUP_B``
+        decoded bytes, and over time at most ``decode_budget_b_s`` decoded bytes per second; what a
+        flood sends beyond that is read and discarded unparsed (``dropped_reads`` /
+        ``dropped_bytes``), so no input can hold the event loop for long (issue 19 item 5).
+        """
         conn = self._conn
         if conn is None:
             return
+        sock = self._sock
+        decoded = 0
         for _ in range(_MAX_READS_PER_WAKEUP):
+            addr = None
             try:
-                data = conn.recv(_READ_CHUNK)
+                if sock is not None:
+                    try:
+                        data, addr = sock.recvfrom(_UDP_MAX_B)
+                    except (BlockingIOError, InterruptedError):
+                        return
+                    except ConnectionRefusedError:  # ICMP for an earlier udpout datagram
+                        continue
+                else:
+                    data = conn.recv(_READ_CHUNK)
             except OSError:  # includes serial.SerialException (device gone, pty closed)
                 self._n["io_errors"] += 1
                 if self._fd is not None and self._loop is not None:
@@ -553,11 +748,19 @@ class Px4FlowMavlinkSource:
                 self._fail()
                 return
             if not data:
-                return
-            if isinstance(data, str):  # pymavlink's UDP recv returns "" when nothing is waiting
+                if sock is None:
+                    return
+                continue
+            if isinstance(data, str):  # pymavlink's serial recv may return str
                 data = data.encode("latin-1")
+            if decoded >= _MAX_DECODE_PER_WAKEUP_B or not self._take_tokens(len(data)):
+                self._n["dropped_reads"] += 1
+                self._n["dropped_bytes"] += len(data)
+                continue
+            decoded += len(data)
             self._n["reads"] += 1
             t = self._clock() - self.latency_s
+            n_before = self.decoder._n["messages"]
             for s in self.decoder.feed(data, t):
                 if isinstance(s, FlowSample):
                     self.flow.publish(s)
@@ -565,3 +768,8 @@ class Px4FlowMavlinkSource:
                 else:
                     self.range.publish(s)
                     self._n["range_published"] += 1
+            if addr is not None and self._udp_server and self.decoder._n["messages"] > n_before:
+                if addr != self._peer:
+                    if self._peer is not None:
+                        self._n["peer_changes"] += 1
+                    self._peer = addr
