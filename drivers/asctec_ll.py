@@ -129,7 +129,7 @@ FM_EMERGENCY = 0x80  # RC link lost: serial disabled, LL emergency behaviour
 STICK_MAX_CMD = 2047
 THRUST_MAX_CMD = 4095
 RC_CHANNEL_MAX = 4095
-RC_CENTER = 2048
+RC_CENTER = 2048  # stick centre on RC channels 0..4095 (AscTec HL SDK sdk.h; docs/asctec.md)
 RC_SERIAL_ENABLE_THRESHOLD = 2048  # HL SDK: channel[4] > 2048 enables the serial interface
 
 # Struct layouts (sizes derived with gcc natural alignment, protocols.md A.8)
@@ -856,10 +856,28 @@ LlDeviceMessage = PollRequest | CtrlInputCommand | OtherCommand
 # Two-letter commands without payload (waypoint navigation, CCNY's unverified "me" e-stop).
 _NO_PAYLOAD_CMDS = {b"wg", b"wl", b"we", b"wh", b"me"}
 WAYPOINT_LEN_B = 28
+# The AscTec SDK's WAYPOINT struct after ">*>ws": wp_number u8, dummy_1 u8, dummy_2 u16,
+# properties u8, max_speed u8, time u16, pos_acc u16, chksum int16, X, Y, yaw, height int32.
+WAYPOINT_FMT = struct.Struct("<BBHBBHHhiiii")  # 28 B
+
+
+def waypoint_checksum_ok(payload: bytes | bytearray | memoryview) -> bool:
+    """The WAYPOINT struct's own check: ``chksum = 0xAAAA + yaw + height + time + X + Y +
+    max_speed + pos_acc + properties + wp_number`` (16-bit wrap). The HL SDK declares the first
+    four bytes as one ``unsigned int wp_activated`` instead, whose low 16 bits (wp_number +
+    256 * dummy_1) are accepted in place of wp_number."""
+    wp, d1, _d2, props, speed, time, acc, chk, x, y, yaw, height = WAYPOINT_FMT.unpack(bytes(payload))
+    rest = CTRL_CHECKSUM_SEED + yaw + height + time + x + y + speed + acc + props - chk
+    return (rest + wp) & 0xFFFF == 0 or (rest + wp + (d1 << 8)) & 0xFFFF == 0
 
 
 class LlDeviceParser:
-    """Parses the host -> LL byte stream (what the vehicle receives). Never raises on input."""
+    """Parses the host -> LL byte stream (what the vehicle receives). Never raises on input.
+
+    A command with a payload (``di``, ``ws``) is taken only when its checksum holds; otherwise
+    one byte is dropped and the search for ``>*>`` starts again inside it, so a command that
+    follows a damaged or truncated one is still found (counted in ``stats.bad_checksum``).
+    """
 
     def __init__(self) -> None:
         self._buf = bytearray()
@@ -913,6 +931,11 @@ class LlDeviceParser:
             elif two == b"ws":
                 if n < 5 + WAYPOINT_LEN_B:
                     break
+                if not waypoint_checksum_ok(buf[5 : 5 + WAYPOINT_LEN_B]):
+                    # not a waypoint: what follows ">*>ws" may be the next command (resync)
+                    st.bad_checksum += 1
+                    del buf[:1]
+                    continue
                 del buf[: 5 + WAYPOINT_LEN_B]
                 st.frames += 1
                 st.count("ws")

@@ -368,7 +368,8 @@ class _PacedPort:
 
 @dataclass(slots=True)
 class _Sticks:
-    """Stick-equivalent LL inputs: pitch/roll/yaw -2047..2047, thrust 0..4095."""
+    """Stick-equivalent LL inputs: pitch/roll/yaw -2047..2047, thrust 0..4095; on the RC channels
+    pitch/roll/yaw are offsets from ``ll.RC_CENTER`` (2048, as the codec decodes them)."""
 
     pitch: int = 0
     roll: int = 0
