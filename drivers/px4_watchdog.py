@@ -212,33 +212,97 @@ class SetpointWatchdog:
 
 
 class TimeMap:
-    """Maps the vehicle's boot time onto the local clock (pure).
+    """Maps the vehicle's boot clock onto the local clock, following its offset and its rate (pure).
 
-    The offset is the minimum of ``arrival - vehicle_time`` seen (the fastest frame defines the
-    transport latency floor), allowed to creep up by :data:`DRIFT` per second so a vehicle clock
-    that runs slow is followed. A vehicle reboot (its time going backwards) restarts the map.
-    The result never lies after the arrival time.
+    A SITL's clock can run a few per cent off wall time (PX4 v1.15 SIH ran at 0.977-0.983x) and a
+    flight controller's crystal a few ppm; both must be followed or the mapped IMU times fall
+    behind and the IMU is judged stale. The map is ``local = vehicle_s + offset`` with the offset
+    predicted forward by the measured rate error:
+
+    - The *lower envelope* of ``arrival - vehicle_time`` is the transport latency floor: a frame
+      that arrives earlier than predicted moves the offset down at once.
+    - The rate is the slope of the per-bin minima (bins of :data:`BIN_S` of vehicle time, the
+      last :data:`BINS` of them), the rate bounded to 1 +- :data:`MAX_RATE_ERR`.
+    - Between, the offset may creep up by :data:`CREEP` per second (MAX_RATE_ERR until a rate is
+      known), so a rate underestimate is caught up with without following jitter.
+
+    A vehicle reboot (its time going backwards by more than 1 s) restarts the map. The result is
+    never later than the arrival time. ``rate`` is vehicle seconds per local second (0.98 for a
+    SITL running 2 % slow); ``offset_s`` the current offset.
     """
 
-    DRIFT = 2e-4  # 200 ppm: far above crystal drift, far below transport jitter per second
+    MAX_RATE_ERR = 0.06  # follow clocks up to 5 % off (with a margin): rate in [0.94, 1.06]
+    CREEP = 2e-3  # s/s once the rate is known: above its residual, below transport jitter per second
+    BIN_S = 1.0
+    BINS = 10
+    MIN_BINS = 3  # bins needed before the rate is trusted
 
-    __slots__ = ("_offset_s", "_last_arrival_s", "_last_vehicle_s")
+    __slots__ = ("_offset_s", "_last_arrival_s", "_last_vehicle_s", "_rate_err", "_bins", "_bin")
 
     def __init__(self) -> None:
         self._offset_s: float | None = None
         self._last_arrival_s = 0.0
         self._last_vehicle_s = 0.0
+        self._rate_err = 0.0  # d(offset)/d(vehicle time) = 1/rate - 1
+        self._bins: deque[tuple[float, float]] = deque(maxlen=self.BINS)  # (vehicle_s, min offset)
+        self._bin: list[float] | None = None  # [start vehicle_s, vehicle_s at min, min offset]
+
+    @property
+    def offset_s(self) -> float:
+        return math.nan if self._offset_s is None else self._offset_s
+
+    @property
+    def rate(self) -> float:
+        """Vehicle seconds per local second (1.0 until measured)."""
+        return 1.0 / (1.0 + self._rate_err)
+
+    @property
+    def rate_known(self) -> bool:
+        return len(self._bins) >= self.MIN_BINS
 
     def to_local(self, vehicle_s: float, arrival_s: float) -> float:
         off = arrival_s - vehicle_s
         if self._offset_s is None or vehicle_s < self._last_vehicle_s - 1.0:
             self._offset_s = off
+            self._rate_err = 0.0
+            self._bins.clear()
+            self._bin = None
         else:
-            creep = self._offset_s + self.DRIFT * max(0.0, arrival_s - self._last_arrival_s)
-            self._offset_s = min(off, creep)
+            dv = vehicle_s - self._last_vehicle_s
+            pred = self._offset_s + self._rate_err * dv
+            creep = self.CREEP if self.rate_known else self.MAX_RATE_ERR
+            up = pred + creep * max(0.0, arrival_s - self._last_arrival_s)
+            self._offset_s = off if off < up else up
+        self._learn_rate(vehicle_s, off)
         self._last_arrival_s = arrival_s
         self._last_vehicle_s = vehicle_s
-        return min(vehicle_s + self._offset_s, arrival_s)
+        t = vehicle_s + self._offset_s
+        return t if t < arrival_s else arrival_s
+
+    def _learn_rate(self, vehicle_s: float, off: float) -> None:
+        b = self._bin
+        if b is None or vehicle_s < b[0]:
+            self._bin = [vehicle_s, vehicle_s, off]
+            return
+        if off < b[2]:
+            b[1], b[2] = vehicle_s, off
+        if vehicle_s - b[0] < self.BIN_S:
+            return
+        self._bins.append((b[1], b[2]))
+        self._bin = [vehicle_s, vehicle_s, off]
+        if len(self._bins) < 2:
+            return
+        n = len(self._bins)
+        mv = sum(v for v, _ in self._bins) / n
+        mo = sum(o for _, o in self._bins) / n
+        sxx = sum((v - mv) ** 2 for v, _ in self._bins)
+        if sxx <= 0.0:
+            return
+        slope = sum((v - mv) * (o - mo) for v, o in self._bins) / sxx
+        # rate_err = 1/rate - 1: bounded so that the rate stays within 1 +- MAX_RATE_ERR
+        hi = 1.0 / (1.0 - self.MAX_RATE_ERR) - 1.0
+        lo = 1.0 / (1.0 + self.MAX_RATE_ERR) - 1.0
+        self._rate_err = hi if slope > hi else lo if slope < lo else slope
 
 
 # ----------------------------------------------------------------------------- the link thread
@@ -257,6 +321,9 @@ MAV_COMP_ID_ONBOARD_COMPUTER = 191
 MAV_AUTOPILOT_INVALID = 8
 UINT16_MAX = 65535
 OFFBOARD_SWITCH_ON_PWM = 1750  # PX4's RC_OFFB_TH 0.75 of a 1000-2000 us channel
+#: EXTENDED_SYS_STATE.landed_state (MAV_LANDED_STATE) -> LinkStatus.landed_state; 0 (UNDEFINED) and
+#: a vehicle that never sent one map to "" (unknown)
+LANDED_STATE_NAMES = {1: "on_ground", 2: "in_air", 3: "takeoff", 4: "landing"}
 
 
 class Gate(enum.Enum):
@@ -537,6 +604,10 @@ class VehicleLink:
     def stats(self) -> dict[str, float]:
         out: dict[str, float] = {f"rx_{k}_hz": v for k, v in self._rates.items()}
         out.update({k: float(v) for k, v in self.n.items()})
+        # the vehicle clock as mapped: offset (local - vehicle) and rate (vehicle s per local s)
+        out["clock_offset_s"] = self._tmap.offset_s
+        out["clock_rate"] = self._tmap.rate
+        out["clock_rate_known"] = 1.0 if self._tmap.rate_known else 0.0
         return out
 
     # ------------------------------------------------------------------ thread
@@ -698,7 +769,12 @@ class VehicleLink:
         elif mtype == "LOCAL_POSITION_NED":
             self._on_local_position(msg)
         elif mtype == "EXTENDED_SYS_STATE":
-            self._state = VehicleState(**{**_state_dict(self._state), "landed_state": int(msg.landed_state)})
+            landed = int(msg.landed_state)
+            changed = landed != self._state.landed_state
+            self._state = VehicleState(**{**_state_dict(self._state), "landed_state": landed})
+            if changed:  # the runtime waits on it at touchdown: publish at once
+                self._publish_status()
+                self._emit("landed_state", LANDED_STATE_NAMES.get(landed, f"unknown ({landed})"))
         elif mtype == "COMMAND_ACK":
             self._acks[int(msg.command)] = (int(msg.result), now)
             if (
@@ -968,6 +1044,7 @@ class VehicleLink:
                 vehicle_mode=st.mode_name,
                 emergency=emergency,
                 detail=self._detail,
+                landed_state=LANDED_STATE_NAMES.get(st.landed_state, ""),
             )
         )
 

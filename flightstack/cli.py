@@ -81,6 +81,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="stop the flight after S seconds of mission time (CI shortened flights)",
     )
     r.add_argument("--quiet", action="store_true", help="no live status line")
+    r.add_argument(
+        "--rc",
+        choices=("required", "optional"),
+        default=None,
+        help="safety pilot's RC: required to arm (default, or the mission's rc:) or optional (bench, SITL)",
+    )
 
     c = sub.add_parser("check", help="validate mission files without flying")
     c.add_argument("missions", nargs="+")

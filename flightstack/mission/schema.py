@@ -36,6 +36,7 @@ from flightstack.mission.spec import (
     LOOP_CONTROLLERS,
     PARAM_SETS,
     PILOT_ACTIONS,
+    RC_POLICIES,
     SEGMENT_KINDS,
     SENSOR_PROFILES,
     VEHICLES,
@@ -84,7 +85,7 @@ _LIMIT_KEYS = ("rmse_m", "max_error_m", "rmse_true_m", "max_error_true_m", "rmse
 # test checks that it does). Segment options are in SEGMENT_KEYS.
 KEYS: dict[str, tuple[str, ...]] = {
     "mission": ("name", "description", "vehicle", "sensors", "controller", "estimator", "segments",
-                "disturbances", "geofence", "expect", "pilot", "faults", "sim", "seed"),
+                "disturbances", "geofence", "expect", "pilot", "faults", "sim", "seed", "rc"),
     "controller": ("position", "attitude", "params", "feedforward", "overrides"),
     "estimator": ("mode", "source"),
     "geofence": ("x_m", "y_m", "radius_m", "max_altitude_m"),
@@ -1026,6 +1027,7 @@ def parse_mission(root: Value) -> MissionSpec:
             faults=_faults(m.get("faults"), flight_end),
             sim=_sim(m.get("sim"), flight_end),
             seed=None if seed_v is None else seed_v.integer(lo=0, hi=2**63 - 1),
+            rc=_opt_str(m, "rc", "required", RC_POLICIES),
             source=root.src.name,
             locations=key_lines(root),
         )

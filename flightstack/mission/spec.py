@@ -29,6 +29,7 @@ Window = tuple[float, float]
 
 VEHICLES = ("hummingbird", "rotorpy", "boucek")
 SENSOR_PROFILES = ("default", "ideal")
+RC_POLICIES = ("required", "optional")  # the top-level ``rc:`` key
 LOOP_CONTROLLERS = ("ude", "pid")
 PARAM_SETS = ("paper", "paper_case5")
 FEEDFORWARDS = ("paper", "physical")
@@ -545,12 +546,16 @@ class MissionSpec:
     faults: tuple[FaultSpec, ...] = ()
     sim: SimSpec = field(default_factory=SimSpec)
     seed: int | None = None
+    #: "required" (default): no arming without the safety pilot's RC; "optional": bench/SITL flights
+    rc: str = "required"
     source: str = field(default="", compare=False)
     locations: tuple[tuple[str, int], ...] = field(default=(), compare=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.vehicle not in VEHICLES:
             raise ConfigError(f"vehicle must be one of {', '.join(VEHICLES)}", where="MissionSpec")
+        if self.rc not in RC_POLICIES:
+            raise ConfigError(f"rc must be one of {', '.join(RC_POLICIES)}", where="MissionSpec")
         if self.sensors not in SENSOR_PROFILES:
             raise ConfigError(f"sensors must be one of {', '.join(SENSOR_PROFILES)}", where="MissionSpec")
         if len(self.segments) < 2 or self.segments[0].kind != "takeoff" or self.segments[-1].kind != "land":

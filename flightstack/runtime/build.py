@@ -88,7 +88,7 @@ def sim_config(spec: Any) -> Any:
 class Components:
     """Everything pure a flight needs, plus the small adapters the runtime calls."""
 
-    def __init__(self, spec: Any, uri: BackendUri) -> None:
+    def __init__(self, spec: Any, uri: BackendUri, *, rc: str | None = None) -> None:
         from flightstack.control.attitude import AttitudeController
         from flightstack.control.mixer import Mixer
         from flightstack.control.params import get_params
@@ -121,7 +121,15 @@ class Components:
         self.position = PositionController(params, self.vehicle, 1.0 / POSITION_RATE_HZ)
         self.attitude = AttitudeController(params, self.vehicle, 1.0 / ATTITUDE_RATE_HZ)
         self.mixer = Mixer(self.vehicle)
-        self.estimator = make_estimator(spec.estimator.mode)
+        # PX4 ``?position=vehicle``: fly on PX4's EKF2 (LOCAL_POSITION_NED), no PX4FLOW needed
+        self.uses_companion_estimate = not (uri.kind == "px4" and uri.options.get("position") == "vehicle")
+        self.estimator: Any
+        if self.uses_companion_estimate:
+            self.estimator = make_estimator(spec.estimator.mode)
+        else:
+            from drivers.px4_vehicle_estimate import VehicleEstimator
+
+            self.estimator = VehicleEstimator()
         self.runner = MissionRunner(spec, 0.0, 0.0, 0.0)
         self.runner_holding = False
         self.runner_landing = False
@@ -147,7 +155,22 @@ class Components:
             fence_alt_max_m=g.max_altitude_m,
         )
         self.supervisor = Supervisor(self.supervisor_params)
-        self.backend_has_rc = True
+        # ``rc: optional`` (mission key or ``run --rc``): bench and SITL flights with no transmitter
+        rc_policy = rc if rc is not None else getattr(spec, "rc", "required")
+        if rc_policy not in ("required", "optional"):
+            raise ConfigError(f"rc must be required or optional, not {rc_policy!r}", "--rc")
+        if rc_policy == "optional" and uri.kind == "asctec":
+            raise ConfigError(
+                "rc: optional is refused on the asctec backend (its serial link needs the pilot's RC)", "rc"
+            )
+        self.rc_policy = rc_policy
+        self.backend_has_rc = rc_policy == "required"
+        #: (kind, detail) events for the runtime to log at start
+        self.startup_events: list[tuple[str, str]] = (
+            [("rc_optional", "warning: flying without the safety pilot's RC (rc: optional); no pilot checks")]
+            if rc_policy == "optional"
+            else []
+        )
         self._Event = __import__("flightstack.safety.modes", fromlist=["Event"]).Event
 
     # ---- supervisor adapters
@@ -159,9 +182,20 @@ class Components:
     def prearm(self, inputs: Any) -> list[str]:
         return list(
             self.supervisor.prearm_check(
-                inputs, mission_ok=True, mission_inside_fence=True, backend_has_rc=self.backend_has_rc
+                inputs,
+                mission_ok=True,
+                mission_inside_fence=True,
+                backend_has_rc=self.backend_has_rc,
+                uses_companion_estimate=self.uses_companion_estimate,
             )
         )
+
+    def bind_backend(self, backend: Any) -> None:
+        """Connect what needs the backend's streams (``position=vehicle``: PX4's local position)."""
+        bind = getattr(self.estimator, "bind", None)
+        box = getattr(backend, "local_position", None)
+        if bind is not None and box is not None:
+            bind(box)
 
     def supervisor_handle(self, mt: float, name: str, detail: str = "") -> Any:
         return self.supervisor.handle(mt, self._Event[name], detail)
@@ -173,14 +207,16 @@ class Components:
         return {
             "control": self.params,
             "vehicle_nominal": self.vehicle,
-            "estimator_mode": self.spec.estimator.mode,
+            "estimator_mode": self.spec.estimator.mode if self.uses_companion_estimate else "vehicle",
+            "rc": self.rc_policy,
             "supervisor": self.supervisor_params,
             "rates_hz": {"attitude": 500.0, "position": 100.0},
         }
 
 
-def build_components(spec: Any, uri: BackendUri) -> Components:
-    return Components(spec, uri)
+def build_components(spec: Any, uri: BackendUri, *, rc: str | None = None) -> Components:
+    """``rc`` overrides the mission's ``rc:`` key (``run --rc``)."""
+    return Components(spec, uri, rc=rc)
 
 
 def open_backend(

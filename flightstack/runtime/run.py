@@ -41,6 +41,10 @@ def run_main(args: argparse.Namespace) -> int:
         raise ConfigError(
             "--flow names the PX4FLOW source of a hardware backend; the simulator has its own", "--flow"
         )
+    if getattr(args, "rc", None) is not None:  # ``--rc`` overrides the mission's ``rc:``
+        import dataclasses
+
+        spec = dataclasses.replace(spec, rc=args.rc)
     seed = args.seed if args.seed is not None else (getattr(spec, "seed", None) or 0)
     log_path = Path(args.log) if args.log else default_log_path(spec.name)
     result = fly_mission(
@@ -123,6 +127,7 @@ def fly_mission(
 
     components = build_components(spec, uri)
     backend = open_backend(spec, uri, seed=seed, realtime=realtime, sim_config_hook=sim_config_hook)
+    components.bind_backend(backend)  # position=vehicle: the estimator reads PX4's local position
     if backend_out is not None:
         backend_out.append(backend)
     flow_source = open_flow_source(flow_url) if flow_url else None
@@ -139,6 +144,8 @@ def fly_mission(
         "parameters": components.describe(),
     }
     logw.write_meta(meta)
+    for kind, detail in getattr(components, "startup_events", ()):
+        logw.event(0.0, kind, detail)  # e.g. rc_optional: a warning that stays with the log
     flight = Flight(
         backend=backend,
         components=components,
@@ -189,6 +196,9 @@ def fly_mission(
         with contextlib.suppress(Exception):
             loop.run_until_complete(loop.shutdown_asyncgens())
         loop.close()
+        with contextlib.suppress(Exception):  # the link's figures (clock offset and rate, rates)
+            meta["link_stats"] = dict(backend.link_stats())
+            logw.write_meta(meta)
         logw.close()
     return judge(spec, outcome, log_path, connect_error)
 

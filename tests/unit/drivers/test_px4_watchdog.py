@@ -84,9 +84,35 @@ def test_time_map_takes_the_fastest_frame_as_the_latency_floor() -> None:
         local = tm.to_local(vt, arrival)
         assert local <= arrival
         out.append(local - (vt + 1000.0))
-    # then after a few hundred frames the mapping is within the floor (1 ms) + drift allowance
-    late = np.array(out[500:])
+    # then once the rate is measured (3 s of 1 s bins) the mapping is within the floor (1 ms) +
+    # the creep allowance; before that the map allows the full 5 % creep (up to ~half the jitter)
+    early = np.array(out[200:750])
+    assert np.all(early >= 0.0005) and np.all(early <= 0.01)
+    late = np.array(out[1000:])
     assert np.all(late >= 0.0005) and np.all(late <= 0.0025)
+    assert tm.rate == pytest.approx(1.0, abs=2e-3)
+
+
+@pytest.mark.parametrize("rate", [0.95, 0.97, 0.98, 1.0, 1.03, 1.05])
+def test_time_map_follows_a_clock_up_to_5_percent_off(rate: float) -> None:
+    # given a SITL clock running at `rate` x wall time (PX4 v1.15 SIH: 0.977-0.983) and jittery transport
+    rng = np.random.default_rng(3)
+    tm = TimeMap()
+    worst_late = 0.0
+    for k in range(6000):  # 60 s at 100 Hz
+        local_t = 0.01 * k
+        vt = 50.0 + local_t * rate
+        arrival = local_t + 0.001 + rng.exponential(0.002)
+        mapped = tm.to_local(vt, arrival)
+        assert mapped <= arrival
+        if k > 100:
+            worst_late = max(worst_late, local_t - mapped)  # how far behind the sample time the map is
+    # then the mapped time never falls behind by more than a few ms (the IMU stays fresh: 0.2 s)
+    assert worst_late < 0.01
+    # and the measured rate is reported
+    assert tm.rate == pytest.approx(rate, abs=1e-3)
+    assert tm.rate_known
+    assert tm.offset_s == pytest.approx(local_t + 0.001 - vt, abs=0.005)
 
 
 def test_time_map_follows_a_slow_vehicle_clock() -> None:
