@@ -119,15 +119,18 @@ def _rec(v: float | None, axis: str, suffix: str = "") -> str:
 def format_table(result: dict[str, Any]) -> str:
     """Human-readable report text."""
     lines: list[str] = []
-    w0, w1 = result["window_s"]
     lines.append(
         f"flight log {result['log']}"
         + (f"  (backend {result['backend']}, seed {result['seed']})" if result.get("backend") else "")
     )
-    lines.append(
-        f"rows: {result['selection']}, t = {w0:.2f} .. {w1:.2f} s, "
-        f"{result['n_samples']} samples, {result['duration_s']:.2f} s"
-    )
+    if result.get("window_s"):
+        w0, w1 = result["window_s"]
+        lines.append(
+            f"rows: {result['selection']}, t = {w0:.2f} .. {w1:.2f} s, "
+            f"{result['n_samples']} samples, {result['duration_s']:.2f} s"
+        )
+    else:
+        lines.append(f"rows: {result['selection']}, none (tracking figures null)")
     truth = result.get("rmse_true_m") is not None
     lines.append("")
     head = f"{'position':<9}{'RMSE [m]':>10}{'AVME [m]':>10}{'max [m]':>10}"
@@ -182,9 +185,59 @@ def format_table(result: dict[str, Any]) -> str:
     if modes:
         lines.append("")
         lines.append("time per mode: " + ", ".join(f"{m} {s:.1f} s" for m, s in modes.items()))
+    wf = result.get("whole_flight")
+    if isinstance(wf, dict):
+        lines.append("")
+        lines.extend(format_whole_flight(wf))
     for w in result.get("warnings") or []:
         lines.append(f"warning: {w}")
     return "\n".join(lines)
+
+
+def _v(v: Any, spec: str, unit: str, t_s: Any = None) -> str:
+    if not isinstance(v, int | float) or isinstance(v, bool):
+        return "n/a"
+    return f"{v:{spec}} {unit}" + (f" (t = {t_s:.2f} s)" if isinstance(t_s, int | float) else "")
+
+
+def format_whole_flight(wf: dict[str, Any]) -> list[str]:
+    """The whole-flight section of the printed report (every row, any mode)."""
+    lines = ["whole flight (every row; truth = simulator ground truth)"]
+    if wf.get("truth_note"):
+        lines.append(f"  {wf['truth_note']}")
+    if wf.get("fence_note"):
+        lines.append(f"  {wf['fence_note']}")
+
+    def fig(key: str, spec: str, unit: str, at: str | None = None) -> str:
+        return _v(wf.get(key), spec, unit, wf.get(at) if at else None)
+
+    contacts = wf.get("touchdowns_true")
+    rows = [
+        (
+            "max excursion from reference, truth",
+            fig("max_excursion_true_m", ".3f", "m", "max_excursion_true_t_s"),
+        ),
+        ("max excursion from reference, estimate", fig("max_excursion_m", ".3f", "m", "max_excursion_t_s")),
+        ("max distance outside the geofence, truth", fig("max_outside_fence_true_m", ".3f", "m")),
+        ("max distance outside the geofence, estimate", fig("max_outside_fence_m", ".3f", "m")),
+        ("max altitude, truth", fig("max_altitude_true_m", ".3f", "m", "max_altitude_true_t_s")),
+        ("max altitude, estimate", fig("max_altitude_m", ".3f", "m")),
+        (
+            "touchdown vertical speed, truth",
+            fig("touchdown_speed_true_m_s", ".2f", "m/s", "touchdown_true_t_s")
+            + (f", {contacts} ground contact(s)" if isinstance(contacts, int) else ""),
+        ),
+        ("time airborne, truth", fig("time_airborne_true_s", ".2f", "s")),
+        ("estimate vs truth, max 3-D", fig("max_divergence_m", ".3f", "m", "max_divergence_t_s")),
+        ("log rows dropped", str(wf["rows_dropped"]) if isinstance(wf.get("rows_dropped"), int) else "n/a"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    lines.extend(f"  {k:<{width}}  {v}" for k, v in rows)
+    if wf.get("ended_on_ground_true") is False:
+        lines.append("  the log ends with the vehicle in the air (truth)")
+    names = wf.get("warnings") or []
+    lines.append("  warnings: " + (", ".join(names) if names else "none"))
+    return lines
 
 
 def report_main(

@@ -34,6 +34,35 @@ not apply):
   ``m`` never reaches 0.1 m, and null if it never comes back below;
 - ``recovery_s``: the longest edge recovery (null if any edge never recovers).
 
+Whole flight (``whole_flight``; every row of the log, whatever the window or mode selection; the
+thresholds are the constants below, docs/log-format.md "Whole flight"). The truth columns are in
+the same take-off-relative NED frame as the reference (the simulator starts the vehicle at the
+origin, ground at z = 0), so height is ``-z_true_m``:
+
+- ``max_excursion_true_m``: max 3-D ``|truth - reference|`` over the rows in an autonomous mode
+  (``takeoff``, ``mission``, ``hold``, ``land``: where a reference is flown; a pilot in
+  ``manual`` flies no reference), the reference's z clipped at the ground (the landing reference
+  runs on below it); ``max_excursion_m`` the same for the estimate;
+- ``max_outside_fence_true_m``: max Euclidean distance from the truth to the geofence volume over
+  every row (0 inside; the fence from the meta's ``mission.geofence``); ``max_outside_fence_m``
+  the same for the estimate;
+- ``max_altitude_true_m``: max ``-z_true_m`` over every row (``max_altitude_m``: the estimate);
+- ``touchdown_speed_true_m_s``: the largest downward ``vz_true_m_s`` on the row just before a
+  ground contact (height <= CONTACT_HEIGHT_M after having been above AIRBORNE_HEIGHT_M; the
+  simulated gear zeroes the velocity on contact, so the contact row itself reads 0);
+- ``time_airborne_true_s``: the time from each row whose height is above AIRBORNE_HEIGHT_M to
+  the next row;
+- ``max_divergence_m``: max 3-D ``|estimate - truth|`` over the rows in a flight mode.
+
+Without truth (hardware) the truth figures are null and ``truth_note`` says why; whether the
+vehicle got airborne then comes from the sonar (``range_m`` rising SONAR_RISE_M above its
+lowest reading). Warnings (``whole_flight.warnings`` names; the report's ``warnings`` strings
+start with the name): ``fly_away`` (truth outside the fence, or an excursion above
+FLY_AWAY_EXCURSION_M), ``hard_landing`` (touchdown above HARD_LANDING_M_S), ``never_airborne``
+(rows in ``takeoff`` mode but never airborne), ``estimate_divergence`` (above
+ESTIMATE_DIVERGENCE_M), ``rows_dropped`` (the log writer's ``dropped_rows`` in the meta).
+:data:`FAILING_WARNINGS` are the ones that make ``flightstack run`` exit 1.
+
 This module reads files (``load_log``) but the metric functions are pure.
 """
 
@@ -72,6 +101,22 @@ RECOVERY_WINDOW_S = 1.0
 PEAK_TAIL_S = 10.0  # the off-edge peak (paper Case III: peaks "after the disturbances ... disabled")
 POSITION_AXES = ("x", "y", "z")
 ATTITUDE_AXES = ("roll", "pitch", "yaw")
+
+# Whole-flight thresholds (module docstring; docs/log-format.md "Whole flight").
+AIRBORNE_HEIGHT_M = 0.05  # truth height above which the vehicle is in the air (a few cm over gear bounce)
+CONTACT_HEIGHT_M = 0.02  # at or below this height after being airborne: ground contact (sim ground: z = 0)
+SONAR_RISE_M = 0.10  # without truth: airborne if the sonar rose this far above its lowest reading
+HARD_LANDING_M_S = 1.0  # issue 14: a touchdown above 1 m/s is a hard landing
+ESTIMATE_DIVERGENCE_M = 0.5  # issue 14: estimate vs truth beyond 0.5 m (3-D)
+# A fly-away when truth is this far from the reference (3-D) even inside the fence: the default
+# fence half width, over 4x the paper's largest disturbance peak (Case III(a), 0.67 m).
+FLY_AWAY_EXCURSION_M = 3.0
+AUTONOMOUS_MODES = frozenset({"takeoff", "mission", "hold", "land"})
+TAKEOFF_MODE = "takeoff"
+WARNING_NAMES = ("fly_away", "hard_landing", "never_airborne", "estimate_divergence", "rows_dropped")
+# Warnings that fail a flight (``flightstack run`` exits 1): the vehicle was lost or never flew,
+# or the log is incomplete. The others are printed and can be made limits in ``expect:``.
+FAILING_WARNINGS = frozenset({"fly_away", "never_airborne", "rows_dropped"})
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -161,7 +206,7 @@ def _load_meta(path: Path) -> dict[str, Any] | None:
 
 # What :func:`summarize_file` reads of a CSV log (a third of a simulator log's columns).
 SUMMARY_COLUMNS: frozenset[str] = frozenset(
-    ["t_s", "mode", *TRUTH_COLUMNS]
+    ["t_s", "mode", "range_m", *TRUTH_COLUMNS]
     + [f"{a}{s}" for a in POSITION_AXES for s in ("_m", "_ref_m")]
     + [f"{a}{s}" for a in ATTITUDE_AXES for s in ("_rad", "_ref_rad")]
 )
@@ -696,6 +741,344 @@ class _DisturbanceTrack:
         return {"peak": scaled(self.peak.peak_abs), "recovery_s": recovery, "edges": edges}
 
 
+# ---------------------------------------------------------------------------------- whole flight
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FenceVolume:
+    """The mission's geofence as the report sees it (take-off relative, NED): a box or a
+    cylinder of ``radius_m``, up to ``max_altitude_m`` above the ground (the ground is the floor)."""
+
+    x_min_m: float
+    x_max_m: float
+    y_min_m: float
+    y_max_m: float
+    radius_m: float | None
+    max_altitude_m: float
+
+    def outside_m(self, x_m: FloatArray, y_m: FloatArray, z_m: FloatArray) -> FloatArray:
+        """Euclidean distance from each point to the fence volume (0 inside; NaN in, NaN out)."""
+        above = np.maximum(-z_m - self.max_altitude_m, 0.0)
+        if self.radius_m is not None:
+            side = np.maximum(np.hypot(x_m, y_m) - self.radius_m, 0.0)
+        else:
+            dx = np.maximum(np.maximum(self.x_min_m - x_m, x_m - self.x_max_m), 0.0)
+            dy = np.maximum(np.maximum(self.y_min_m - y_m, y_m - self.y_max_m), 0.0)
+            side = np.hypot(dx, dy)
+        return np.asarray(np.hypot(side, above), dtype=np.float64)
+
+    def as_dict(self) -> dict[str, float | None]:
+        return {
+            "x_min_m": self.x_min_m,
+            "x_max_m": self.x_max_m,
+            "y_min_m": self.y_min_m,
+            "y_max_m": self.y_max_m,
+            "radius_m": self.radius_m,
+            "max_altitude_m": self.max_altitude_m,
+        }
+
+
+def fence_from_meta(meta: Mapping[str, Any] | None) -> tuple[FenceVolume | None, str | None]:
+    """The geofence the flight flew with (``LOG.meta.json`` ``mission.geofence``, written by
+    ``flightstack run``), or None and why not."""
+    mission = meta.get("mission") if isinstance(meta, Mapping) else None
+    g = mission.get("geofence") if isinstance(mission, Mapping) else None
+    if not isinstance(g, Mapping):
+        why = "no LOG.meta.json" if meta is None else "no mission.geofence in LOG.meta.json"
+        return None, why + ": fence figures are null"
+
+    def num(key: str) -> float:
+        v = g.get(key)
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise ValueError(key)
+        return float(v)
+
+    try:
+        radius = None if g.get("radius_m") is None else num("radius_m")
+        fence = FenceVolume(
+            x_min_m=num("x_min_m"),
+            x_max_m=num("x_max_m"),
+            y_min_m=num("y_min_m"),
+            y_max_m=num("y_max_m"),
+            radius_m=radius,
+            max_altitude_m=num("max_altitude_m"),
+        )
+    except ValueError as exc:
+        return None, f"mission.geofence.{exc} in LOG.meta.json is not a finite number: fence figures are null"
+    return fence, None
+
+
+def _norm3(a: FloatArray, b: FloatArray, c: FloatArray) -> FloatArray:
+    return np.asarray(np.sqrt(a * a + b * b + c * c), dtype=np.float64)
+
+
+class _MaxAt:
+    """Largest finite value seen so far and the ``t_s`` of its first occurrence."""
+
+    __slots__ = ("value", "t_s")
+
+    def __init__(self) -> None:
+        self.value: float | None = None
+        self.t_s: float | None = None
+
+    def add(self, v: FloatArray, t: FloatArray) -> None:
+        finite = np.isfinite(v)
+        if not finite.any():
+            return
+        vv = np.where(finite, v, -np.inf)
+        i = int(np.argmax(vv))
+        if self.value is None or vv[i] > self.value:
+            self.value = float(vv[i])
+            self.t_s = float(t[i])
+
+
+_FLIGHT_MODES_SORTED = sorted(FLIGHT_MODES)
+_AUTONOMOUS_SORTED = sorted(AUTONOMOUS_MODES)
+
+
+class _WholeFlight:
+    """The ``whole_flight`` section (module docstring), accumulated chunk by chunk with one row
+    of state carried across chunks (airborne time, touchdown detection)."""
+
+    def __init__(self, truth_columns: bool, fence: FenceVolume | None) -> None:
+        self.truth_columns = truth_columns
+        self.fence = fence
+        self.n = 0
+        self.takeoff_commanded = False
+        self.exc_est = _MaxAt()
+        self.exc_true = _MaxAt()
+        self.alt_est = _MaxAt()
+        self.alt_true = _MaxAt()
+        self.out_est = _MaxAt()
+        self.out_true = _MaxAt()
+        self.first_out_true_s: float | None = None
+        self.div = _MaxAt()
+        self.range_min = math.inf
+        self.range_max = -math.inf
+        self.airborne_true = False
+        self.airborne_s = 0.0
+        self.touchdowns = 0
+        self.touchdown = _MaxAt()
+        # carried across chunks
+        self.prev_t: float | None = None
+        self.prev_air = False
+        self.prev_vz = math.nan
+        self.state = 0  # last definite truth state: +1 airborne, -1 ground contact, 0 none yet
+        self.last_height = math.nan
+
+    def add(self, cols: Mapping[str, np.ndarray], t: FloatArray, mode: np.ndarray) -> None:
+        n = int(t.size)
+        self.n += n
+        if not self.takeoff_commanded and bool(np.any(mode == TAKEOFF_MODE)):
+            self.takeoff_commanded = True
+        flight = np.isin(mode, _FLIGHT_MODES_SORTED)
+        auto = np.isin(mode, _AUTONOMOUS_SORTED)
+        nan = math.nan
+        x, y, z = (np.asarray(cols[f"{a}_m"], dtype=np.float64) for a in POSITION_AXES)
+        rx, ry, rz = (np.asarray(cols[f"{a}_ref_m"], dtype=np.float64) for a in POSITION_AXES)
+        # the landing reference runs on below the ground (docs/missions.md): the vehicle cannot
+        rz = np.minimum(rz, 0.0)
+        self.exc_est.add(np.where(auto, _norm3(x - rx, y - ry, z - rz), nan), t)
+        self.alt_est.add(-z, t)
+        if self.fence is not None:
+            self.out_est.add(self.fence.outside_m(x, y, z), t)
+        rng = cols.get("range_m")
+        if rng is not None:
+            r = np.asarray(rng, dtype=np.float64)
+            r = r[np.isfinite(r)]
+            if r.size:
+                self.range_min = min(self.range_min, float(r.min()))
+                self.range_max = max(self.range_max, float(r.max()))
+        if not self.truth_columns:
+            return
+        xt, yt, zt = (np.asarray(cols[f"{a}_true_m"], dtype=np.float64) for a in POSITION_AXES)
+        vzt = np.asarray(cols["vz_true_m_s"], dtype=np.float64)
+        self.exc_true.add(np.where(auto, _norm3(xt - rx, yt - ry, zt - rz), nan), t)
+        self.div.add(np.where(flight, _norm3(x - xt, y - yt, z - zt), nan), t)
+        self.alt_true.add(-zt, t)
+        if self.fence is not None:
+            out = self.fence.outside_m(xt, yt, zt)
+            self.out_true.add(out, t)
+            if self.first_out_true_s is None:
+                idx = np.flatnonzero(out > 0.0)
+                if idx.size:
+                    self.first_out_true_s = float(t[idx[0]])
+        h = -zt
+        finite = np.isfinite(h)
+        air = finite & (h > AIRBORNE_HEIGHT_M)
+        s = np.where(air, 1, np.where(finite & (h <= CONTACT_HEIGHT_M), -1, 0))
+        if air.any():
+            self.airborne_true = True
+        # airborne time: each airborne row lasts until the next row (the carried one included)
+        if self.prev_t is not None:
+            tt = np.concatenate(([self.prev_t], t))
+            aa = np.concatenate(([self.prev_air], air))
+        else:
+            tt, aa = t, air
+        if tt.size > 1:
+            self.airborne_s += float(np.sum(np.diff(tt)[aa[:-1]]))
+        # touchdowns: a contact row whose last definite state before it was airborne
+        pos = np.where(s != 0, np.arange(n), -1)
+        last = np.maximum.accumulate(pos) if n else pos
+        filled = np.where(last >= 0, s[np.maximum(last, 0)], self.state)
+        before = np.concatenate(([self.state], filled[:-1]))
+        td = np.flatnonzero((s == -1) & (before == 1))
+        if td.size:
+            vz_before = np.concatenate(([self.prev_vz], vzt[:-1]))
+            self.touchdowns += int(td.size)
+            self.touchdown.add(np.maximum(vz_before[td], 0.0), t[td])
+        if n:
+            self.prev_t = float(t[-1])
+            self.prev_air = bool(air[-1])
+            self.prev_vz = float(vzt[-1])
+            self.state = int(filled[-1])
+            fin = np.flatnonzero(finite)
+            if fin.size:
+                self.last_height = float(h[fin[-1]])
+
+    def result(
+        self, has_truth: bool, meta: Mapping[str, Any] | None, fence_note: str | None
+    ) -> dict[str, Any]:
+        truth_note = None
+        if not has_truth:
+            truth_note = (
+                "the log has no truth columns (hardware backend): truth figures are null"
+                if not self.truth_columns
+                else "the truth columns are empty: truth figures are null"
+            )
+        airborne: bool | None
+        if has_truth:
+            airborne, source = self.airborne_true, "truth"
+        elif math.isfinite(self.range_min):
+            airborne, source = self.range_max - self.range_min > SONAR_RISE_M, "sonar"
+        else:
+            airborne, source = None, None
+        dropped, dropped_note = _dropped_rows(meta)
+        t_ = has_truth
+        ended_on_ground = (
+            bool(self.last_height <= AIRBORNE_HEIGHT_M) if t_ and math.isfinite(self.last_height) else None
+        )
+        out: dict[str, Any] = {
+            "rows": self.n,
+            "truth": has_truth,
+            "truth_note": truth_note,
+            "fence": None if self.fence is None else self.fence.as_dict(),
+            "fence_note": fence_note,
+            "max_excursion_m": self.exc_est.value,
+            "max_excursion_t_s": self.exc_est.t_s,
+            "max_excursion_true_m": self.exc_true.value if t_ else None,
+            "max_excursion_true_t_s": self.exc_true.t_s if t_ else None,
+            "max_outside_fence_m": self.out_est.value,
+            "max_outside_fence_true_m": self.out_true.value if t_ else None,
+            "max_outside_fence_true_t_s": self.out_true.t_s if t_ else None,
+            "first_outside_fence_true_t_s": self.first_out_true_s if t_ else None,
+            "max_altitude_m": self.alt_est.value,
+            "max_altitude_true_m": self.alt_true.value if t_ else None,
+            "max_altitude_true_t_s": self.alt_true.t_s if t_ else None,
+            "touchdowns_true": self.touchdowns if t_ else None,
+            "touchdown_speed_true_m_s": self.touchdown.value if t_ else None,
+            "touchdown_true_t_s": self.touchdown.t_s if t_ else None,
+            "ended_on_ground_true": ended_on_ground,
+            "time_airborne_true_s": self.airborne_s if t_ else None,
+            "max_divergence_m": self.div.value if t_ else None,
+            "max_divergence_t_s": self.div.t_s if t_ else None,
+            "takeoff_commanded": self.takeoff_commanded,
+            "airborne": airborne,
+            "airborne_source": source,
+            "rows_dropped": dropped,
+            "rows_dropped_note": dropped_note,
+        }
+        texts = whole_flight_warnings(out)
+        out["warnings"] = [w.split(":", 1)[0] for w in texts]
+        out["warning_text"] = texts
+        return out
+
+
+def _dropped_rows(meta: Mapping[str, Any] | None) -> tuple[int | None, str | None]:
+    log = meta.get("log") if isinstance(meta, Mapping) else None
+    v = log.get("dropped_rows") if isinstance(log, Mapping) else None
+    if isinstance(v, bool) or not isinstance(v, int):
+        why = "no LOG.meta.json" if meta is None else "LOG.meta.json has no log.dropped_rows (not closed)"
+        return None, why
+    return v, None
+
+
+def whole_flight_warnings(wf: Mapping[str, Any]) -> list[str]:
+    """The whole-flight warnings of a ``whole_flight`` section, one line each, starting with the
+    warning's name (WARNING_NAMES)."""
+    out: list[str] = []
+
+    def num(key: str) -> float | None:
+        return _finite_or_none(wf.get(key))
+
+    outside = num("max_outside_fence_true_m")
+    exc = num("max_excursion_true_m")
+    if outside is not None and outside > 0.0:
+        first = num("first_outside_fence_true_t_s")
+        at = num("max_outside_fence_true_t_s")
+        out.append(
+            f"fly_away: truth left the geofence by up to {outside:.2f} m"
+            + (
+                f" (first outside at t = {first:.2f} s, farthest at {at:.2f} s)"
+                if first is not None and at is not None
+                else ""
+            )
+        )
+    elif exc is not None and exc > FLY_AWAY_EXCURSION_M:
+        at = num("max_excursion_true_t_s")
+        out.append(
+            f"fly_away: truth {exc:.2f} m from the reference"
+            + (f" at t = {at:.2f} s" if at is not None else "")
+            + f" (limit {FLY_AWAY_EXCURSION_M:g} m)"
+        )
+    td = num("touchdown_speed_true_m_s")
+    if td is not None and td > HARD_LANDING_M_S:
+        at = num("touchdown_true_t_s")
+        out.append(
+            f"hard_landing: touchdown at {td:.2f} m/s"
+            + (f" (t = {at:.2f} s)" if at is not None else "")
+            + f" > {HARD_LANDING_M_S:g} m/s"
+        )
+    if wf.get("takeoff_commanded") and wf.get("airborne") is False:
+        src = wf.get("airborne_source")
+        what = (
+            f"truth never rose above {AIRBORNE_HEIGHT_M:g} m"
+            if src == "truth"
+            else f"the sonar never rose {SONAR_RISE_M:g} m above its lowest reading"
+        )
+        out.append(f"never_airborne: take-off was commanded but {what}")
+    div = num("max_divergence_m")
+    if div is not None and div > ESTIMATE_DIVERGENCE_M:
+        at = num("max_divergence_t_s")
+        out.append(
+            f"estimate_divergence: estimate {div:.2f} m from truth"
+            + (f" at t = {at:.2f} s" if at is not None else "")
+            + f" (limit {ESTIMATE_DIVERGENCE_M:g} m)"
+        )
+    dropped = wf.get("rows_dropped")
+    if isinstance(dropped, int) and not isinstance(dropped, bool) and dropped > 0:
+        out.append(f"rows_dropped: {dropped} log rows could not be written (LOG.meta.json log.dropped_rows)")
+    return out
+
+
+def _finite_or_none(v: object) -> float | None:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        return None
+    return float(v)
+
+
+def failing_warnings(summary: Mapping[str, Any]) -> list[str]:
+    """The whole-flight warnings of a report summary that fail a flight (FAILING_WARNINGS), as
+    their one-line texts; what ``flightstack run`` turns into exit 1."""
+    wf = summary.get("whole_flight")
+    if not isinstance(wf, Mapping):
+        return []
+    texts = wf.get("warning_text")
+    if not isinstance(texts, list):
+        return []
+    return [str(w) for w in texts if str(w).split(":", 1)[0] in FAILING_WARNINGS]
+
+
 class Summarizer:
     """Accumulates the report of one log over its rows, fed chunk by chunk (:meth:`add`), for
     any number of row selections at once (``windows``; None is the default selection)."""
@@ -706,10 +1089,14 @@ class Summarizer:
         columns: Iterable[str],
         windows: Iterable[Window],
         events: tuple[Event, ...],
+        *,
+        meta: Mapping[str, Any] | None = None,
     ) -> None:
         self.path = path
         names = set(columns)
         self.truth_columns = all(c in names for c in TRUTH_COLUMNS)
+        fence, self.fence_note = fence_from_meta(meta)
+        self.whole = _WholeFlight(self.truth_columns, fence)
         self.any_truth = False
         self.windows = {w: _WindowStats(w) for w in dict.fromkeys(windows)}
         self.modes = _ModeTime()
@@ -745,6 +1132,7 @@ class Summarizer:
         for ws in self.windows.values():
             ws.add(c)
         self.modes.add(c.t, c.mode)
+        self.whole.add(cols, c.t, c.mode)
         series = {key: c.axis_error(*key) for key in self.series_keys}
         ma = {key: m.add(c.t, series[key]) for key, m in self.mas.items()}
         for est, tru in self.tracks:
@@ -788,28 +1176,39 @@ class Summarizer:
     def result(
         self, window: Window = None, *, meta: dict[str, Any] | None = None, warnings: Iterable[str] = ()
     ) -> dict[str, Any]:
-        """The report of the rows ``window`` selects (it must be one of the constructor's)."""
+        """The report of the rows ``window`` selects (it must be one of the constructor's).
+
+        The default selection without any ``mission`` row (a take-off that failed, a flight
+        stopped before its mission) gives null tracking figures and a warning, so the
+        whole-flight section is still reported; an explicit window without rows is an error."""
         ws = self.windows[window]
+        extra_warnings: list[str] = []
         if ws.n == 0 or ws.t_first is None or ws.t_last is None:
             if window is None:
-                raise ConfigError(
-                    "no rows in mode 'mission'; pass a window (--window A:B) to choose rows",
-                    where=str(self.path),
+                extra_warnings.append(
+                    "no rows in mode 'mission': the tracking figures are null "
+                    "(pass a window, --window A:B, to choose rows)"
                 )
+                return self._result_rows(ws, None, meta, [*warnings, *extra_warnings])
             lo, hi = window
             raise ConfigError(
                 f"no flight rows in window {'' if lo is None else lo}:{'' if hi is None else hi}",
                 where=str(self.path),
             )
+        return self._result_rows(ws, window, meta, list(warnings))
+
+    def _result_rows(
+        self, ws: _WindowStats, window: Window, meta: dict[str, Any] | None, warnings: list[str]
+    ) -> dict[str, Any]:
         rmse_m, avme_m, max_m = ws.figures("pos")
         deg = math.degrees(1.0)
         rmse_deg, avme_deg, max_deg = ws.figures("att", deg)
         out: dict[str, Any] = {
             "log": str(self.path),
             "selection": "mode=mission" if window is None else "window",
-            "window_s": [ws.t_first, ws.t_last],
+            "window_s": None if ws.t_first is None or ws.t_last is None else [ws.t_first, ws.t_last],
             "n_samples": ws.n,
-            "duration_s": ws.t_last - ws.t_first,
+            "duration_s": None if ws.t_first is None or ws.t_last is None else ws.t_last - ws.t_first,
             "rmse_m": rmse_m,
             "avme_m": avme_m,
             "max_error_m": max_m,
@@ -831,7 +1230,9 @@ class Summarizer:
         meta = meta or {}
         out["backend"] = meta.get("backend")
         out["seed"] = meta.get("seed")
-        out["warnings"] = list(warnings) + list(self.pair_warnings)
+        whole = self.whole.result(self.has_truth, meta or None, self.fence_note)
+        out["whole_flight"] = whole
+        out["warnings"] = list(warnings) + list(self.pair_warnings) + list(whole["warning_text"])
         return out
 
 
@@ -888,7 +1289,7 @@ def _window(name: str, fields: dict[str, str], start_s: float, end_s: float | No
 def summaries(log: LogData, windows: Iterable[Window]) -> dict[Window, dict[str, Any]]:
     """The report (:func:`summary`) of ``log`` for each of ``windows`` in one pass."""
     wins = list(dict.fromkeys(windows))
-    acc = Summarizer(log.path, log.columns.keys(), wins, log.events)
+    acc = Summarizer(log.path, log.columns.keys(), wins, log.events, meta=log.meta)
     n = log.n_rows
     for i in range(0, n, CHUNK_ROWS):
         acc.add({k: v[i : i + CHUNK_ROWS] for k, v in log.columns.items()})
@@ -933,7 +1334,7 @@ def summarize_file(
     acc: Summarizer | None = None
     for chunk in _csv_chunks(p, warnings, SUMMARY_COLUMNS, chunk_rows=CHUNK_ROWS):
         if acc is None:
-            acc = Summarizer(p, chunk.keys(), wins, events)
+            acc = Summarizer(p, chunk.keys(), wins, events, meta=meta)
         acc.add(chunk)
     assert acc is not None  # _csv_chunks raises on a log without rows
     return {w: acc.result(w, meta=meta, warnings=warnings) for w in wins}, events
