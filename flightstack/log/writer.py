@@ -25,6 +25,7 @@ This module does I/O; it is for the runtime, not for pure code.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime as _dt
 import enum
@@ -33,6 +34,8 @@ import json
 import logging
 import math
 import os
+import re
+import shutil
 import subprocess
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -40,6 +43,7 @@ from types import TracebackType
 from typing import Any
 
 from flightstack import __version__
+from flightstack.core.errors import ConfigError
 from flightstack.log.columns import log_columns
 
 _log = logging.getLogger(__name__)
@@ -173,7 +177,8 @@ class _AppendFile:
     __slots__ = ("_f", "_size")
 
     def __init__(self, path: Path) -> None:
-        self._f = open(path, "wb", buffering=0)  # noqa: SIM115 (closed in close())
+        # "x": created here or not at all; a flight log is never overwritten (issue 19 item 4)
+        self._f = open(path, "xb", buffering=0)  # noqa: SIM115 (closed in close())
         self._size = 0
 
     def write(self, text: str, *, fsync: bool) -> None:
@@ -201,6 +206,152 @@ class _AppendFile:
         self._f.close()
 
 
+def _log_path_error(path: Path, exc: OSError) -> ConfigError:
+    """One line naming the log path and the OS's reason (issue 20 item 3: exit 2, before arming)."""
+    reason = exc.strerror or str(exc)
+    where = exc.filename if isinstance(exc.filename, str) else str(path)
+    return ConfigError(f"cannot write the flight log here: {reason}", where)
+
+
+def _sidecars(log: Path) -> list[Path]:
+    return [log, events_path(log), meta_path(log), log.with_suffix(".ulg")]
+
+
+def keep_previous(log_path: str | Path) -> Path | None:
+    """If a log (or any sidecar) already exists at ``log_path``, move the whole set aside to the
+    first free ``NAME~N.csv`` (sidecars alike) and return that path; the new flight then creates
+    ``log_path`` afresh. Nothing is ever overwritten or deleted (issue 19 item 4)."""
+    p = Path(log_path)
+    if not any(q.exists() for q in _sidecars(p)):
+        return None
+    for k in range(1, 100_000):
+        cand = p.with_name(f"{p.stem}~{k}{p.suffix}")
+        if not any(q.exists() for q in _sidecars(cand)):
+            for src, dst in zip(_sidecars(p), _sidecars(cand), strict=True):
+                if src.exists():
+                    os.rename(src, dst)
+            _log.warning("flight log %s existed: kept as %s", p, cand)
+            return cand
+    raise FileExistsError(f"{p}: no free name to keep the previous log")
+
+
+# ---------------------------------------------------------------------------- per-flight directories
+
+#: the CSV inside a flight directory; its sidecars are ``flight.csv.events.csv``, ``.meta.json``
+FLIGHT_LOG_NAME = "flight.csv"
+_FLIGHT_DIR_RE = re.compile(r"^(\d{8}T\d{6}Z)-([A-Za-z0-9_-]+?)(?:-(\d+))?$")
+
+
+def safe_name(text: str) -> str:
+    """``text`` as a file-name part: letters, digits, ``-`` and ``_`` kept, the rest ``_``."""
+    kept = "".join(ch if ch.isascii() and (ch.isalnum() or ch in "-_") else "_" for ch in text)
+    return kept[:64] or "flight"
+
+
+def create_flight_dir(root: str | Path, mission_name: str, utc: _dt.datetime | None = None) -> Path:
+    """Create (exclusively: ``mkdir``, never reusing one) ``ROOT/YYYYMMDDTHHMMSSZ-MISSION/`` and
+    return it; two flights in one second get ``-2``, ``-3``... OSError names the path."""
+    root_p = Path(root)
+    when = (utc or _dt.datetime.now(_dt.UTC)).astimezone(_dt.UTC)
+    base = f"{when.strftime('%Y%m%dT%H%M%SZ')}-{safe_name(mission_name)}"
+    try:
+        root_p.mkdir(parents=True, exist_ok=True)
+        for k in range(1, 1000):
+            d = root_p / (base if k == 1 else f"{base}-{k}")
+            try:
+                d.mkdir()
+            except FileExistsError:
+                continue
+            return d
+    except OSError as exc:
+        raise _log_path_error(root_p, exc) from None
+    raise ConfigError("too many flights in one second", str(root_p))
+
+
+def flight_log_path(flight_dir: str | Path) -> Path:
+    """The CSV log path inside a flight directory."""
+    return Path(flight_dir) / FLIGHT_LOG_NAME
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class FlightEntry:
+    """One flight directory, as ``flightstack logs`` lists it."""
+
+    path: Path
+    started_utc: str
+    mission: str
+    size_b: int
+    rows: int | None
+    outcome: str | None
+
+
+def _dir_size_b(d: Path) -> int:
+    total = 0
+    for q in d.iterdir():
+        with contextlib.suppress(OSError):
+            if q.is_file():
+                total += q.stat().st_size
+    return total
+
+
+def flight_dirs(root: str | Path) -> list[Path]:
+    """Flight directories under ``root``, oldest first (by their UTC name)."""
+    r = Path(root)
+    if not r.is_dir():
+        return []
+    keyed: list[tuple[tuple[str, int], Path]] = []
+    for d in r.iterdir():
+        m = _FLIGHT_DIR_RE.match(d.name)
+        if m is not None and d.is_dir():
+            keyed.append(((m.group(1), int(m.group(3) or 1)), d))
+    return [d for _, d in sorted(keyed)]
+
+
+def list_flights(root: str | Path, last: int = 10) -> list[FlightEntry]:
+    """The last ``last`` flights under ``root``, newest first, with size, rows and outcome."""
+    out: list[FlightEntry] = []
+    for d in reversed(flight_dirs(root)[-last:] if last > 0 else []):
+        m = _FLIGHT_DIR_RE.match(d.name)
+        assert m is not None
+        rows: int | None = None
+        outcome: str | None = None
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            doc = json.loads(meta_path(flight_log_path(d)).read_text(encoding="utf-8"))
+            rows = doc.get("log", {}).get("rows")
+            outcome = doc.get("outcome")
+        started = _dt.datetime.strptime(m.group(1), "%Y%m%dT%H%M%SZ").replace(tzinfo=_dt.UTC)
+        out.append(FlightEntry(d, started.isoformat(timespec="seconds"), m.group(2), _dir_size_b(d),
+                               rows, outcome if isinstance(outcome, str) else None))
+    return out
+
+
+def apply_retention(
+    root: str | Path, *, keep_flights: int, max_total_b: int | None, protect: Path | None = None
+) -> list[Path]:
+    """Delete the oldest flight directories under ``root`` until at most ``keep_flights`` remain
+    and they take at most ``max_total_b`` bytes; ``protect`` (the flight about to fly or flying)
+    and anything that is not a flight directory are never touched. Returns what was removed."""
+    dirs = flight_dirs(root)
+    sizes = {d: _dir_size_b(d) for d in dirs}
+    total = sum(sizes.values())
+    removed: list[Path] = []
+    for d in dirs:
+        over_count = len(dirs) - len(removed) > keep_flights
+        over_size = max_total_b is not None and total > max_total_b
+        if not (over_count or over_size):
+            break
+        if protect is not None and d.resolve() == Path(protect).resolve():
+            continue
+        try:
+            shutil.rmtree(d)
+        except OSError as exc:
+            _log.warning("log retention: cannot remove %s: %s", d, exc)
+            continue
+        total -= sizes[d]
+        removed.append(d)
+    return removed
+
+
 def _write_json_atomic(path: Path, obj: Any) -> None:
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "w", encoding="utf-8") as f:
@@ -215,7 +366,9 @@ class FlightLog:
     Parameters
     ----------
     path : str | Path
-        CSV file to create (parent directories are created; an existing file is replaced)
+        CSV file to create (parent directories are created; an existing log there is moved aside
+        by ``keep_previous``, never overwritten); ConfigError naming the path if it cannot be
+        written
     truth : bool
         add the simulator's ground-truth columns (TRUTH_COLUMNS)
     extra : bool
@@ -270,12 +423,19 @@ class FlightLog:
         self._closed = False
         self._user_meta: dict[str, Any] = {}
 
-        self._path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = _AppendFile(self._path)
+        try:
+            self._path.parent.mkdir(parents=True, exist_ok=True)
+            keep_previous(self._path)
+            self._file = _AppendFile(self._path)
+        except OSError as exc:
+            raise _log_path_error(self._path, exc) from None
         try:
             self._file.write(",".join(self._columns) + "\n", fsync=fsync)
             self._events = _AppendFile(self._events_path)
             self._events.write(",".join(EVENTS_HEADER) + "\n", fsync=fsync)
+        except OSError as exc:
+            self._file.close()
+            raise _log_path_error(self._path, exc) from None
         except BaseException:
             self._file.close()
             raise

@@ -7,7 +7,6 @@ import asyncio
 import contextlib
 import math
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -25,9 +24,12 @@ EXIT_OK, EXIT_FAIL, EXIT_INPUT, EXIT_BACKEND = 0, 1, 2, 3
 CONNECT_TIMEOUT_S = 15.0
 
 
-def default_log_path(mission_name: str) -> Path:
-    safe = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in mission_name) or "flight"
-    return Path("runs") / f"{safe}-{time.strftime('%Y%m%d-%H%M%S')}.csv"
+def default_log_path(mission_name: str, root: str | Path = "runs") -> Path:
+    """``ROOT/<UTC time>-<mission>/flight.csv`` in a directory created for this flight alone
+    (exclusively: never an existing one). ConfigError naming the path if it cannot be created."""
+    from flightstack.log.writer import create_flight_dir, flight_log_path
+
+    return flight_log_path(create_flight_dir(root, mission_name))
 
 
 def run_main(args: argparse.Namespace) -> int:
