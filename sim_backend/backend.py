@@ -15,6 +15,14 @@ handed over under a lock.
 The scripted safety pilot and injected faults (mission ``pilot:`` and ``faults:``) live here:
 the pilot publishes ``RcSample``s and, once control is released to it, flies the vehicle
 through the simulator's attitude controller from its sticks.
+
+The vehicle's own link-loss failsafe (like PX4's ``COM_OF_LOSS_T`` + ``NAV_DLL_ACT`` = land) also
+lives here: once commands have flowed, ``link_loss_timeout_s`` without one while armed and not
+handed to the pilot starts the vehicle's own descent (``AUTO_LAND``: level, heading held,
+``FAILSAFE_DESCENT_M_S`` down, on the plant's truth: it is the vehicle's autopilot, not the
+stack); its land detector disarms it ``LAND_DETECT_S`` after touchdown. Commands that arrive
+again are ignored until it has disarmed (PX4 does not return to offboard by itself).
+``LinkStatus.landed_state`` is the vehicle's own land detector (see :meth:`SimBackend.landed_state`).
 """
 
 from __future__ import annotations
@@ -41,6 +49,7 @@ from flightstack.core.types import (
     TruthSample,
 )
 from sim_backend.config import SimConfig
+from sim_backend.sim import FAULTS as SIM_FAULTS
 from sim_backend.sim import Simulation
 
 G_M_S2 = 9.80665
@@ -51,7 +60,28 @@ PILOT_KP_N_S_PER_M = 3.0  # pilot's "feel" for vertical speed (N per m/s)
 PILOT_KI_N_PER_M = 4.0  # how fast the pilot re-trims the throttle (N per m)
 RC_RATE_HZ = 50.0  # RC receivers report at ~50 Hz
 LINK_RATE_HZ = 10.0
-FAULT_NAMES = ("flow_loss", "sonar_loss", "imu_loss", "link_loss", "loop_freeze", "rc_loss")
+FAULT_NAMES = (
+    "flow_loss",
+    "sonar_loss",
+    "imu_loss",
+    "link_loss",
+    "loop_freeze",
+    "rc_loss",
+    "sonar_stuck",
+    "sonar_spike",
+    "flow_quality_collapse",
+    "imu_frozen",
+    "imu_bias_jump",
+    "motor_efficiency",
+    "side_force",
+    "gusts",
+)
+LINK_LOSS_TIMEOUT_S = 1.0  # PX4 COM_OF_LOSS_T default (offboard signal lost -> failsafe)
+FAILSAFE_DESCENT_M_S = 0.5  # the vehicle's own descent on link loss (PX4 MPC_LAND_SPEED order)
+FAILSAFE_KP_N_S_PER_M = 3.0  # its vertical-speed loop (N per m/s)
+FAILSAFE_KI_N_PER_M = 4.0  # and the integrator that learns the hover thrust (N per m)
+LAND_DETECT_S = 1.0  # ground contact this long -> landed (PX4 LNDMC_TRIG_TIME 1 s) -> disarm
+TAKEOFF_DETECT_S = 0.1  # off the ground this long -> in the air
 
 
 @dataclass(frozen=True, slots=True)
@@ -68,9 +98,37 @@ class PilotAction:
 
 @dataclass(frozen=True, slots=True)
 class FaultWindow:
+    """A fault from ``start_s`` to ``end_s`` (mission time) with its optional magnitudes (None:
+    the simulator's default, :data:`sim_backend.sim.FAULT_DEFAULTS`)."""
+
     name: str
     start_s: float
     end_s: float
+    value: float | None = None
+    motor: int | None = None
+    gyro_rad_s: float | None = None
+    accel_m_s2: float | None = None
+
+    @classmethod
+    def from_spec(cls, f: object) -> FaultWindow:
+        """From a mission's ``FaultSpec`` (or anything with its attributes)."""
+        return cls(
+            str(getattr(f, "name")),  # noqa: B009
+            float(getattr(f, "start_s")),  # noqa: B009
+            float(getattr(f, "end_s")),  # noqa: B009
+            getattr(f, "value", None),
+            getattr(f, "motor", None),
+            getattr(f, "gyro_rad_s", None),
+            getattr(f, "accel_m_s2", None),
+        )
+
+    def params(self) -> dict[str, float | int | None]:
+        return {
+            "value": self.value,
+            "motor": self.motor,
+            "gyro_rad_s": self.gyro_rad_s,
+            "accel_m_s2": self.accel_m_s2,
+        }
 
 
 class SimBackend:
@@ -85,8 +143,12 @@ class SimBackend:
         seed: int = 0,
         command_level: CommandLevel = CommandLevel.MOTOR,
         realtime: bool = False,
+        link_loss_timeout_s: float = LINK_LOSS_TIMEOUT_S,
     ) -> None:
+        if not (math.isfinite(link_loss_timeout_s) and link_loss_timeout_s > 0.0):
+            raise ValueError(f"link_loss_timeout_s must be > 0, got {link_loss_timeout_s!r}")
         self.config = config
+        self.link_loss_timeout_s = link_loss_timeout_s
         self.seed = seed
         self.command_level = command_level
         self.realtime = realtime
@@ -112,6 +174,23 @@ class SimBackend:
         self._stick = PilotAction(0.0, "release")
         self._override = False
         self._active_faults: set[str] = set()
+        self._active_windows: dict[str, FaultWindow] = {}
+        # the vehicle's own link-loss failsafe and land detector (sim time)
+        self._last_cmd_sim_s: float | None = None  # None: no command since arming
+        self._failsafe = False
+        self._failsafe_yaw_rad = 0.0
+        self._failsafe_trim_n = 0.0
+        self._failsafe_t_s = 0.0
+        self._failsafe_events: list[tuple[float, str]] = []
+        self._contact_since_s: float | None = 0.0
+        self._airborne_since_s: float | None = None
+        self._landed_state = "on_ground"
+        m = config.mismatch
+        self.mismatch_fracs = {
+            "mass_frac": m.mass_scale - 1.0,
+            "inertia_frac": m.inertia_scale - 1.0,
+            "thrust_constant_frac": m.thrust_coeff_scale - 1.0,
+        }
         self._next_rc_s = 0.0
         self._next_link_s = 0.0
         self._counts = {"imu": 0, "flow": 0, "range": 0, "battery": 0, "rc": 0, "motor_cmd": 0, "att_cmd": 0}
@@ -184,7 +263,9 @@ class SimBackend:
 
     def _step_to(self, flight_t_s: float) -> None:
         self._update_scripts(flight_t_s)
+        self._vehicle_failsafe()
         self.sim.advance_to(self._sim_time(flight_t_s))
+        self._land_detector()
         self._publish(flight_t_s)
 
     def _update_scripts(self, flight_t_s: float) -> None:
@@ -204,13 +285,18 @@ class SimBackend:
                 self._stick = PilotAction(act.t_s, "release")
             elif act.action == "sticks":
                 self._stick = act
-        active = {f.name for f in self._faults if f.start_s <= mt < f.end_s}
-        if active != self._active_faults:
+        windows = {f.name: f for f in self._faults if f.start_s <= mt < f.end_s}
+        if windows != self._active_windows:
             self._script_changed = True
-            for name in ("flow_loss", "sonar_loss", "imu_loss"):
-                if (name in active) != (name in self._active_faults):
-                    self.sim.set_fault(name, name in active)
-            self._active_faults = active
+            for name in SIM_FAULTS:
+                now_w, was_w = windows.get(name), self._active_windows.get(name)
+                if now_w != was_w:
+                    if now_w is None:
+                        self.sim.set_fault(name, False)
+                    else:
+                        self.sim.set_fault(name, True, **now_w.params())  # type: ignore[arg-type]
+            self._active_windows = windows
+            self._active_faults = set(windows)
         if self._released:
             self._fly_pilot()
 
@@ -278,19 +364,117 @@ class SimBackend:
                     timestamp_s=flight_t_s,
                     connected=connected,
                     armed=self._armed,
-                    autonomy_accepted=connected and not self._override and not self._released,
-                    vehicle_mode=("MANUAL" if self._released else "EXTERNAL") if self._armed else "DISARMED",
+                    autonomy_accepted=self._autonomy_accepted(connected),
+                    vehicle_mode=self.vehicle_mode,
+                    detail=self._failsafe_events[-1][1] if self._failsafe_events else "",
+                    landed_state=self.landed_state,
                 )
             )
+
+    def _autonomy_accepted(self, connected: bool) -> bool:
+        return connected and not self._override and not self._released and not self._failsafe
+
+    @property
+    def vehicle_mode(self) -> str:
+        """The vehicle's own mode: DISARMED, EXTERNAL (flying our commands), MANUAL (the pilot),
+        AUTO_LAND (its link-loss failsafe)."""
+        if not self._armed:
+            return "DISARMED"
+        if self._failsafe:
+            return "AUTO_LAND"
+        return "MANUAL" if self._released else "EXTERNAL"
+
+    @property
+    def landed_state(self) -> str:
+        """The vehicle's own land detector, one of ``LANDED_STATES``: ``on_ground`` when disarmed
+        or after ``LAND_DETECT_S`` of ground contact, ``landing`` during its failsafe descent,
+        else ``in_air`` once off the ground for ``TAKEOFF_DETECT_S``."""
+        if not self._armed:
+            return "on_ground"
+        if self._failsafe and self._landed_state == "in_air":
+            return "landing"
+        return self._landed_state
+
+    @property
+    def failsafe_events(self) -> tuple[tuple[float, str], ...]:
+        """What the vehicle's own failsafe did: (sim time s, text), oldest first."""
+        return tuple(self._failsafe_events)
 
     def _link_changed(self) -> bool:
         last = self.link.get()
         if last is None:
             return True
         connected = "link_loss" not in self._active_faults
-        return last.connected != connected or last.autonomy_accepted != (
-            connected and not self._override and not self._released
+        return (
+            last.connected != connected
+            or last.autonomy_accepted != self._autonomy_accepted(connected)
+            or last.vehicle_mode != self.vehicle_mode
+            or last.landed_state != self.landed_state
         )
+
+    # ------------------------------------------------------------------ the vehicle's own failsafe
+    def _vehicle_failsafe(self) -> None:
+        """Before each plant advance: start or fly the link-loss descent (see the module doc)."""
+        if not self._armed or self._released:
+            self._failsafe = False
+            return
+        t = self.sim.t_s
+        if not self._failsafe:
+            last = self._last_cmd_sim_s
+            if last is None or t - last <= self.link_loss_timeout_s:
+                return
+            self._failsafe = True
+            self._script_changed = True
+            truth = self.sim.truth()
+            self._failsafe_yaw_rad = truth.yaw_rad
+            self._failsafe_t_s = t
+            # a learned hover thrust, in the nominal newtons the firmware takes (PX4's hover
+            # thrust estimate): the true thrust now scaled by nominal / true thrust constant
+            kf_ratio = self.config.mismatch.thrust_coeff_scale
+            thrust_now = self.sim.total_thrust_n / kf_ratio
+            self._failsafe_trim_n = (
+                thrust_now if thrust_now > 0.2 * self._hover_thrust_n else self._hover_thrust_n
+            )
+            what = "landed: disarming" if self.sim.on_ground else "descending"
+            self._failsafe_events.append(
+                (t, f"link-loss failsafe: no command for {t - last:.2f} s, AUTO_LAND ({what})")
+            )
+        truth = self.sim.truth()
+        dt = min(max(t - self._failsafe_t_s, 0.0), 0.05)
+        self._failsafe_t_s = t
+        if truth.on_ground:
+            thrust = 0.0  # on the ground: idle until the land detector disarms
+        else:
+            err = truth.vel_ned_m_s[2] - FAILSAFE_DESCENT_M_S  # NED: + = sinking faster than wanted
+            self._failsafe_trim_n += FAILSAFE_KI_N_PER_M * err * dt
+            thrust = max(0.0, self._failsafe_trim_n + FAILSAFE_KP_N_S_PER_M * err)
+        self.sim.command_attitude(0.0, 0.0, self._failsafe_yaw_rad, thrust, 0.0)
+
+    def _land_detector(self) -> None:
+        """After each plant advance: the vehicle's landed state with hysteresis; disarms at the
+        end of its failsafe descent."""
+        t = self.sim.t_s
+        if self.sim.on_ground:
+            self._airborne_since_s = None
+            if self._contact_since_s is None:
+                self._contact_since_s = t
+            if self._landed_state != "on_ground" and t - self._contact_since_s >= LAND_DETECT_S:
+                self._landed_state = "on_ground"
+                self._script_changed = True
+        else:
+            self._contact_since_s = None
+            if self._airborne_since_s is None:
+                self._airborne_since_s = t
+            if self._landed_state != "in_air" and t - self._airborne_since_s >= TAKEOFF_DETECT_S:
+                self._landed_state = "in_air"
+                self._script_changed = True
+        if self._failsafe and self._armed and self._landed_state == "on_ground":
+            # (called from _step_to, which in real time already holds self._lock)
+            self.sim.set_armed(False)
+            self._armed = False
+            self._failsafe = False
+            self._failsafe_events.append((t, "link-loss failsafe: landed, disarmed"))
+            self._publish_link_now()
 
     async def arm(self) -> None:
         if self._closed or not self._connected:
@@ -299,6 +483,8 @@ class SimBackend:
             self.sim.set_armed(True)
             self._armed = True
             self._released = False
+            self._last_cmd_sim_s = None
+            self._failsafe = False
         self._publish_link_now()
 
     async def disarm(self) -> None:
@@ -317,21 +503,23 @@ class SimBackend:
         """Thread-safe (the real-time attitude thread calls this)."""
         if "link_loss" in self._active_faults:
             raise LinkLost("simulated link lost")
-        if self._released:
-            return  # the pilot has the vehicle: autonomous commands are ignored, as on hardware
+        if self._released or self._failsafe:
+            return  # the pilot (or the vehicle's failsafe) has the vehicle: commands are ignored
         with self._lock:
             self.sim.command_motors(cmd.rotor_speed_rad_s)
+            self._last_cmd_sim_s = self.sim.t_s
         self._counts["motor_cmd"] += 1
 
     async def send_attitude(self, cmd: AttitudeThrustCommand) -> None:
         if "link_loss" in self._active_faults:
             raise LinkLost("simulated link lost")
-        if self._released:
+        if self._released or self._failsafe:
             return
         with self._lock:
             self.sim.command_attitude(
                 cmd.roll_rad, cmd.pitch_rad, cmd.yaw_rad, cmd.thrust_n, cmd.yaw_rate_rad_s
             )
+            self._last_cmd_sim_s = self.sim.t_s
         self._counts["att_cmd"] += 1
 
     async def release_control(self) -> None:
@@ -348,6 +536,7 @@ class SimBackend:
     async def resume_control(self) -> None:
         """The stack takes the vehicle back (after the safety gate)."""
         self._released = False
+        self._last_cmd_sim_s = self.sim.t_s  # the command timeout counts from the hand-back
         self._publish_link_now()
 
     async def close(self) -> None:
