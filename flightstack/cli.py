@@ -90,6 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("check", help="validate mission files without flying")
     c.add_argument("missions", nargs="+")
+    c.add_argument(
+        "--backend", default="sim", help="validate for this backend, as run would (default sim)"
+    )
 
     rep = sub.add_parser("report", help="Table 3 figures and plots from a flight log")
     rep.add_argument("log")
@@ -139,6 +142,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--quick", action="store_true")
     b.add_argument("--json", action="store_true")
     b.add_argument("--markdown", default=None, metavar="FILE", help="also write the table as Markdown")
+
+    from flightstack.sweep.cli import add_parser as add_sweep_parser
+
+    add_sweep_parser(sub)
     return p
 
 
@@ -183,7 +190,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "check":
         from flightstack.mission.check import check_main
 
-        return check_main(list(args.missions))
+        return check_main(list(args.missions), backend=args.backend)
     if args.command == "report":
         from flightstack.report.cli import report_main
 
@@ -198,6 +205,10 @@ def _dispatch(args: argparse.Namespace) -> int:
         from flightstack.bench import bench_main
 
         return bench_main(quick=args.quick, as_json=args.json, markdown=args.markdown)
+    if args.command == "sweep":
+        from flightstack.sweep.cli import sweep_main
+
+        return sweep_main(args)
     raise ConfigError(f"unknown command {args.command!r}")
 
 

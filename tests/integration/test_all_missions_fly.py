@@ -12,7 +12,12 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-MISSIONS = sorted(p for p in (ROOT / "missions").rglob("*.yaml") if p.name != "long_hover.yaml")
+# missions/campaigns/ holds campaign files (flightstack sweep), not missions
+MISSIONS = sorted(
+    p
+    for p in (ROOT / "missions").rglob("*.yaml")
+    if p.name != "long_hover.yaml" and "campaigns" not in p.relative_to(ROOT / "missions").parts
+)
 
 
 @pytest.mark.parametrize("mission", MISSIONS, ids=[str(p.relative_to(ROOT / "missions")) for p in MISSIONS])
@@ -29,7 +34,7 @@ def test_mission_flies_and_meets_expectations(mission: Path, tmp_path: Path) -> 
 
 def test_every_mission_passes_check() -> None:
     out = subprocess.run(
-        [sys.executable, "-m", "flightstack.cli", "check", *map(str, sorted((ROOT / "missions").rglob("*.yaml")))],
+        [sys.executable, "-m", "flightstack.cli", "check", *map(str, sorted(p for p in (ROOT / "missions").rglob("*.yaml") if "campaigns" not in p.parts))],
         capture_output=True, text=True, timeout=120, cwd=ROOT,
     )  # fmt: skip
     assert out.returncode == 0, out.stdout + out.stderr

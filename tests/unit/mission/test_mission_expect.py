@@ -216,7 +216,7 @@ def test_events_match_name_word_and_window() -> None:
     assert evaluate(e, {}, [(3.0, "fault_off", "flow_loss")]) == ["event 'fault_on' did not happen"]
 
 
-@pytest.mark.parametrize("path", sorted((ROOT / "missions").rglob("*.yaml")), ids=lambda p: p.name)
+@pytest.mark.parametrize("path", sorted(p for p in (ROOT / "missions").rglob("*.yaml") if "campaigns" not in p.parts), ids=lambda p: p.name)
 def test_every_shipped_expectation_can_pass_and_can_fail(path: Path) -> None:
     """No shipped expect: is vacuous: a perfect flight passes, a bad one fails."""
     spec = load_mission(path)

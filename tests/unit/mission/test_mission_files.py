@@ -14,7 +14,7 @@ from flightstack.mission.spec import CircleSegment, HoverSegment, MissionSpec
 from flightstack.mission.trajectory import ground_contact_time
 
 ROOT = Path(__file__).resolve().parents[3]
-MISSIONS = sorted((ROOT / "missions").rglob("*.yaml"))
+MISSIONS = sorted(p for p in (ROOT / "missions").rglob("*.yaml") if "campaigns" not in p.parts)  # campaigns: flightstack sweep
 REQUIRED = [
     "default.yaml",
     "paper/case1_attitude.yaml",

@@ -98,7 +98,7 @@ def test_shipped_trajectories_are_c2_at_1khz(rel: str) -> None:
     assert_continuous(nominal_trajectory(spec))
 
 
-@pytest.mark.parametrize("path", sorted((ROOT / "missions").rglob("*.yaml")), ids=lambda p: p.name)
+@pytest.mark.parametrize("path", sorted(p for p in (ROOT / "missions").rglob("*.yaml") if "campaigns" not in p.parts), ids=lambda p: p.name)
 def test_every_trajectory_starts_on_the_ground_at_rest_and_ends_below_it(path: Path) -> None:
     traj = nominal_trajectory(load_mission(path), 0.5, -0.25, 1.0)
     s0 = traj.sample(0.0)
