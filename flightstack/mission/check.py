@@ -3,7 +3,10 @@
 Prints ``OK <path>`` on standard output for each valid file and the one-line
 ``FILE:LINE: KEY: problem`` on standard error for each invalid one. Exit code 0 when every
 file is valid, 2 otherwise (contracts.md). The only I/O here is reading the files and
-printing; the checks are ``schema.load_mission``'s.
+printing. The checks are ``schema.load_mission``'s and then the ones ``flightstack run`` makes
+before it opens the backend (``flightstack.runtime.run.preflight``: the flight's components
+for the backend, e.g. controller overrides, supervisor parameters, the simulator's
+configuration), so a mission that passes here is not refused by ``run`` before flying.
 """
 
 from __future__ import annotations
@@ -18,13 +21,17 @@ EXIT_OK = 0
 EXIT_INVALID = 2
 
 
-def check_main(paths: list[str], *, out: TextIO | None = None, err: TextIO | None = None) -> int:
+def check_main(
+    paths: list[str], *, backend: str = "sim", out: TextIO | None = None, err: TextIO | None = None
+) -> int:
     """Validate mission files.
 
     Parameters
     ----------
     paths : list of str
         mission files
+    backend : str
+        the backend ``run`` would fly them on (``--backend``; default the simulator)
     out, err : text streams, optional
         where ``OK`` lines and errors go (default: stdout, stderr)
 
@@ -38,10 +45,19 @@ def check_main(paths: list[str], *, out: TextIO | None = None, err: TextIO | Non
     if not paths:
         print("flightstack check: no mission files given", file=err)
         return EXIT_INVALID
+    # the runtime's own validation path, imported here: mission/ stays free of the runtime
+    from flightstack.runtime.backends import parse_backend_uri
+    from flightstack.runtime.run import preflight
+
+    try:
+        uri = parse_backend_uri(backend)
+    except ConfigError as exc:
+        print(f"flightstack check: {exc}", file=err)
+        return EXIT_INVALID
     code = EXIT_OK
     for path in paths:
         try:
-            load_mission(path)
+            preflight(load_mission(path), uri)
         except ConfigError as exc:
             print(str(exc), file=err)
             code = EXIT_INVALID

@@ -6,6 +6,7 @@ import argparse
 import asyncio
 import contextlib
 import math
+import re
 import sys
 from pathlib import Path
 from typing import Any
@@ -71,6 +72,11 @@ def run_main(args: argparse.Namespace) -> int:
 
 
 class FlightResult:
+    """What ``flightstack run`` prints and returns: the outcome line (``message``), the exit
+    code, the report's summary and the failed expectations. ``warnings``: the report's
+    whole-flight warnings (each ``name: text``, flightstack/report/metrics.py WARNING_NAMES),
+    the failing ones (FAILING_WARNINGS) also named in ``message``."""
+
     def __init__(
         self,
         outcome: FlightOutcome,
@@ -79,6 +85,7 @@ class FlightResult:
         failures: list[str],
         exit_code: int,
         message: str,
+        warnings: list[str] | None = None,
     ) -> None:
         self.outcome = outcome
         self.log_path = log_path
@@ -86,23 +93,111 @@ class FlightResult:
         self.failures = failures
         self.exit_code = exit_code
         self.message = message
+        self.warnings = list(warnings or [])
 
     def render(self) -> str:
         lines = [self.message, f"log: {self.log_path}"]
         s = self.summary
         if s:
             r, a = s.get("rmse_m") or {}, s.get("avme_m") or {}
-            if r:
+            if r and all(isinstance(r.get(k), float) for k in "xyz"):
                 lines.append(
                     "estimate vs ref  RMSE x {x:.3f} y {y:.3f} z {z:.3f} m".format(**r)
                     + ("  AVME x {x:.3f} y {y:.3f} z {z:.3f} m".format(**a) if a else "")
                 )
             rt = s.get("rmse_true_m")
-            if rt:
+            if rt and all(isinstance(rt.get(k), float) for k in "xyz"):
                 lines.append("truth vs ref     RMSE x {x:.3f} y {y:.3f} z {z:.3f} m".format(**rt))
+            wf = s.get("whole_flight")
+            if isinstance(wf, dict):
+                lines.append(_whole_flight_line(wf))
+        for w in self.warnings:
+            lines.append(f"warning: {w}")
         for f in self.failures:
             lines.append(f"expectation failed: {f}")
         return "\n".join(lines)
+
+
+def _whole_flight_line(wf: dict[str, Any]) -> str:
+    def f(key: str, unit: str, spec: str = ".2f") -> str:
+        v = wf.get(key)
+        return "n/a" if isinstance(v, bool) or not isinstance(v, int | float) else f"{v:{spec}} {unit}"
+
+    if not wf.get("truth"):
+        return (
+            f"whole flight     (no truth) max excursion {f('max_excursion_m', 'm')}, "
+            f"max altitude {f('max_altitude_m', 'm')}, rows dropped {wf.get('rows_dropped', 'n/a')}"
+        )
+    return (
+        f"whole flight     max excursion {f('max_excursion_true_m', 'm')}, "
+        f"outside fence {f('max_outside_fence_true_m', 'm')}, "
+        f"max altitude {f('max_altitude_true_m', 'm')}, "
+        f"touchdown {f('touchdown_speed_true_m_s', 'm/s')}, "
+        f"airborne {f('time_airborne_true_s', 's', '.1f')}, "
+        f"estimate vs truth {f('max_divergence_m', 'm')} (truth)"
+    )
+
+
+def preflight(spec: Any, uri: BackendUri) -> Any:
+    """Everything ``flightstack run`` validates before it opens the backend, with the errors
+    located in the mission file (``FILE:LINE: key: problem``): the flight's components
+    (controller parameters and overrides, estimator, supervisor parameters from the geofence,
+    mission runner) for this backend and, on the simulator, its configuration (``sim:``).
+    ``flightstack check`` runs the same function, so a mission it accepts is not refused by
+    ``run`` before flying. Returns the components.
+
+    Raises
+    ------
+    ConfigError
+        the first problem, located in the mission file when it comes from a mission key
+    """
+    from flightstack.runtime.build import build_components, sim_config
+
+    try:
+        components = build_components(spec, uri)
+        if uri.is_sim:
+            sim_config(spec)
+    except ConfigError as exc:
+        raise _located(spec, exc) from None
+    return components
+
+
+_FILE_LINE = re.compile(r".*:\d+: ")
+# Where a component's error names a place (``ConfigError.where``) that is not a mission key:
+# the mission section that produced the value.
+_WHERE_SECTION = (
+    ("SupervisorParams", "geofence"),
+    ("estimator", "estimator"),
+    ("EstimatorParams", "estimator"),
+    ("vehicle", "vehicle"),
+    ("Mismatch", "sim.mismatch"),
+    ("VehicleParams", "sim.mismatch"),
+    ("Payload", "sim.payload_change"),
+    ("Sim", "sim"),
+    ("Wind", "sim"),
+    ("Ground", "sim"),
+    ("Battery", "sim"),
+)
+
+
+def _located(spec: Any, exc: ConfigError) -> ConfigError:
+    where = exc.where or ""
+    if _FILE_LINE.match(where + " ") or not getattr(spec, "source", ""):
+        return exc
+    text = str(exc)
+    msg = text[len(where) + 2 :] if where and text.startswith(where + ": ") else text
+    key = "controller"
+    if where and spec.line_of(f"controller.overrides.{where}") is not None:
+        key = f"controller.overrides.{where}"
+    elif where and spec.line_of(where) is not None:
+        key = where
+    else:
+        for prefix, section in _WHERE_SECTION:
+            if where.startswith(prefix):
+                key = section
+                break
+    detail = f"{where}: {msg}" if where and where != key and not key.endswith(where) else msg
+    return ConfigError(detail, where=spec.where(key))
 
 
 def fly_mission(
@@ -125,9 +220,9 @@ def fly_mission(
     simulator's configuration (``flightstack sweep``); ``backend_out``, when given, receives the
     backend so a campaign's report can read what the simulator recorded after the flight."""
     from flightstack.log.writer import FlightLog, sha256_file
-    from flightstack.runtime.build import build_components, open_backend, open_flow_source
+    from flightstack.runtime.build import open_backend, open_flow_source
 
-    components = build_components(spec, uri)
+    components = preflight(spec, uri)
     backend = open_backend(spec, uri, seed=seed, realtime=realtime, sim_config_hook=sim_config_hook)
     components.bind_backend(backend)  # position=vehicle: the estimator reads PX4's local position
     if backend_out is not None:
@@ -144,6 +239,7 @@ def fly_mission(
         "mission_sha256": sha256_file(mission_path),
         "mission": spec,
         "parameters": components.describe(),
+        "sim_mismatch": getattr(backend, "mismatch_fracs", None),  # effective plant mismatch (sim only)
     }
     logw.write_meta(meta)
     for kind, detail in getattr(components, "startup_events", ()):
@@ -202,13 +298,33 @@ def fly_mission(
             meta["link_stats"] = dict(backend.link_stats())
             logw.write_meta(meta)
         logw.close()
-    return judge(spec, outcome, log_path, connect_error)
+    return judge(spec, outcome, log_path, connect_error, rows_dropped=logw.dropped_rows)
 
 
 def judge(
-    spec: Any, outcome: FlightOutcome, log_path: Path, connect_error: BaseException | None
+    spec: Any,
+    outcome: FlightOutcome,
+    log_path: Path,
+    connect_error: BaseException | None,
+    *,
+    rows_dropped: int | None = None,
 ) -> FlightResult:
-    """Exit code: 2 input > 3 backend > 1 failsafe/refusal/expectation > 0."""
+    """The outcome line and exit code of a flight: 2 input > 3 backend > 1 > 0.
+
+    Exit 3: backend unreachable, link lost. Exit 1: take-off failed, refused, stopped by the
+    operator (land now or stop: "stopped by operator: landed" when it ended landed and
+    disarmed), aborted, an unexpected failsafe, a mission that did not complete, a failed
+    expectation, and a flight the report finds lost or incomplete (its failing whole-flight
+    warnings: truth outside the geofence or far from the reference, never airborne, log rows
+    dropped; flightstack/report/metrics.py FAILING_WARNINGS). Exit 0 only when none of these.
+    The judgement reads the report's summary, never the backend's truth (house rule: truth is
+    for logs and reports).
+
+    ``rows_dropped``: the log writer's own count, used when LOG.meta.json does not name dropped
+    rows (a full disk may also have kept the meta from being rewritten).
+    """
+    from flightstack.report.metrics import FAILING_WARNINGS
+
     if connect_error is not None:
         return FlightResult(
             outcome, log_path, None, [], EXIT_BACKEND, f"backend unreachable: {connect_error}"
@@ -219,40 +335,58 @@ def judge(
         summary, failures = evaluate_log(spec, str(log_path))
     except ConfigError as exc:
         failures = [f"could not evaluate the log: {exc}"]
+    warnings: list[str] = []
+    if summary is not None:
+        wf = summary.get("whole_flight") or {}
+        warnings = [str(w) for w in wf.get("warning_text") or []]
+    if rows_dropped and not any(w.startswith("rows_dropped:") for w in warnings):
+        warnings.append(f"rows_dropped: {rows_dropped} log rows could not be written (log writer)")
+    problems = [w for w in warnings if w.split(":", 1)[0] in FAILING_WARNINGS]
+
+    def result(code: int, message: str) -> FlightResult:
+        if problems:
+            message += "; " + "; ".join(problems)
+            if code == EXIT_OK:
+                code = EXIT_FAIL
+        return FlightResult(outcome, log_path, summary, failures, code, message, warnings)
+
     expected_failsafe = getattr(spec.expect, "failsafe", None)
     if outcome.link_lost or isinstance(outcome.error, LinkLost):
-        return FlightResult(outcome, log_path, summary, failures, EXIT_BACKEND, f"link lost: {outcome.error}")
+        return result(EXIT_BACKEND, f"link lost: {outcome.error}")
+    takeoff_failed = getattr(outcome, "takeoff_failed", None)
+    if takeoff_failed:
+        text = str(takeoff_failed)
+        return result(EXIT_FAIL, text if text.startswith("take-off failed") else f"take-off failed: {text}")
     if outcome.refused:
-        return FlightResult(outcome, log_path, summary, failures, EXIT_FAIL, f"refused: {outcome.refused}")
+        return result(EXIT_FAIL, f"refused: {outcome.refused}")
+    operator_stop = getattr(outcome, "operator_stop", None)
+    if operator_stop in ("land_now", "stop"):
+        if getattr(outcome, "landed_disarmed", False):
+            return result(EXIT_FAIL, "stopped by operator: landed")
+        actions = ", ".join(getattr(outcome, "safe_actions", None) or []) or "none"
+        return result(
+            EXIT_FAIL,
+            f"stopped by operator: {operator_stop.replace('_', ' ')}, not landed and disarmed "
+            f"(ended in {outcome.end_mode}; safe path: {actions})",
+        )
     if outcome.aborted:
-        return FlightResult(outcome, log_path, summary, failures, EXIT_FAIL, f"aborted: {outcome.aborted}")
+        return result(EXIT_FAIL, f"aborted: {outcome.aborted}")
     unexpected = [f for f in outcome.failsafes if f != expected_failsafe]
     if expected_failsafe and expected_failsafe not in outcome.failsafes:
         failures.append(f"expected failsafe {expected_failsafe!r} did not happen")
     if unexpected:
-        return FlightResult(
-            outcome, log_path, summary, failures, EXIT_FAIL, "failsafe: " + ", ".join(unexpected)
-        )
+        return result(EXIT_FAIL, "failsafe: " + ", ".join(unexpected))
     if not outcome.completed and not expected_failsafe:
-        return FlightResult(
-            outcome,
-            log_path,
-            summary,
-            failures,
-            EXIT_FAIL,
-            f"mission did not complete (ended in {outcome.end_mode})",
-        )
+        return result(EXIT_FAIL, f"mission did not complete (ended in {outcome.end_mode})")
     if failures:
-        return FlightResult(
-            outcome, log_path, summary, failures, EXIT_FAIL, "mission flown; expectations failed"
-        )
+        return result(EXIT_FAIL, "mission flown; expectations failed")
+    if problems:
+        return result(EXIT_FAIL, "mission flown, but the flight failed")
     msg = "mission completed; expectations held"
     if expected_failsafe:
         msg = f"expected failsafe {expected_failsafe!r} happened; expectations held"
     rates = outcome.stats.get("position", {}).get("rate_hz", math.nan)
-    return FlightResult(
-        outcome, log_path, summary, failures, EXIT_OK, msg + f" (position loop {rates:.0f} Hz)"
-    )
+    return result(EXIT_OK, msg + f" (position loop {rates:.0f} Hz)")
 
 
 def evaluate_log(spec: Any, log_path: str) -> tuple[dict[str, Any] | None, list[str]]:
