@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-long bench lint build clean
+.PHONY: run test test-long test-px4-sitl bench lint build clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -26,6 +26,11 @@ test: $(STAMP)
 
 test-long: $(STAMP)
 	$(BIN)/python -m pytest -q -p no:cacheprovider -m "long or not long"
+
+# Against a real PX4 v1.15 SITL: PX4_SITL_DIR=/path/to/PX4-Autopilot (docs/px4.md says how to build it)
+test-px4-sitl: $(STAMP)
+	@test -n "$(PX4_SITL_DIR)" || { echo "test-px4-sitl: set PX4_SITL_DIR to a PX4 v1.15 SITL build (docs/px4.md)"; exit 2; }
+	PX4_SITL_DIR="$(PX4_SITL_DIR)" $(BIN)/python -m pytest -q -p no:cacheprovider -s -m px4_sitl tests/integration/px4/test_px4_sitl.py
 
 bench: $(STAMP)
 	$(BIN)/flightstack bench --markdown docs/benchmarks.md

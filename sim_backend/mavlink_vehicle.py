@@ -126,6 +126,17 @@ STREAMS: dict[str, tuple[int, float]] = {
     "BATTERY_STATUS": (mavlink2.MAVLINK_MSG_ID_BATTERY_STATUS, 2.0),
 }
 _STREAM_BY_ID = {mid: name for name, (mid, _) in STREAMS.items()}
+#: the rates a stock PX4 v1.15 SITL's onboard link sent (observed on the SITL; docs/px4.md)
+SITL_STREAM_HZ: dict[str, float] = {
+    "ATTITUDE": 100.0,
+    "HIGHRES_IMU": 50.0,
+    "ATTITUDE_QUATERNION": 50.0,
+    "LOCAL_POSITION_NED": 30.0,
+    "RC_CHANNELS": 20.0,
+    "EXTENDED_SYS_STATE": 5.0,
+    "SYS_STATUS": 5.0,
+    "BATTERY_STATUS": 0.5,
+}
 
 # Behaviours: what the vehicle flies, which can differ from the mode its heartbeat shows (PX4
 # reports POSCTL while its flight task falls back to a descend: observed quirk 2).
@@ -742,7 +753,21 @@ class MavlinkVehicle:
         signing_key: bytes | None = None,
         preflight_failure: str | None = None,
         simulation: Any | None = None,
+        clock_skew: float = 1.0,
+        yaw_offset_rad: float = 0.0,
+        sitl_profile: bool = False,
     ) -> None:
+        if not (math.isfinite(clock_skew) and 0.9 <= clock_skew <= 1.1):
+            raise ConfigError(f"clock skew must be within 0.9-1.1, got {clock_skew!r}", where="--clock-skew")
+        if not math.isfinite(yaw_offset_rad):
+            raise ConfigError("yaw offset must be finite", where="--yaw-offset-deg")
+        #: the autopilot's clock runs at this many vehicle seconds per wall second (PX4 SITL: 0.98)
+        self.clock_skew = clock_skew
+        #: the vehicle's heading estimate minus the true heading (PX4 EKF2 on SIH: about 6 deg)
+        self.yaw_offset_rad = yaw_offset_rad
+        #: what a stock PX4 v1.15 SITL did (px4 SITL observations in docs/px4.md): boots in HOLD,
+        #: its onboard-link stream rates, no RC_CHANNELS without an RC, STATUSTEXT ending in a tab
+        self.sitl_profile = sitl_profile
         self.url = url
         self.flow_url = flow_url
         self.duration_s = duration_s
@@ -762,6 +787,8 @@ class MavlinkVehicle:
         merged.update(params or {})
         self.cmd = Px4Commander(merged, has_position=position_estimate, rc_present=rc)
         self.cmd.preflight_failure = preflight_failure
+        if sitl_profile:
+            self.cmd.user_mode = self.cmd.mode_after_disarm = Px4Mode.HOLD  # PX4 boots in HOLD
         self.ctrl = ModeController(
             mass_kg=self.mass_kg, max_thrust_n=self.max_thrust_n, hover_norm=self.cmd.p["MPC_THR_HOVER"]
         )
@@ -777,7 +804,8 @@ class MavlinkVehicle:
         self._pilot_idx = 0
         self._first_arm_s: float | None = None
         self._home = (0.0, 0.0, 0.0)
-        self._intervals: dict[str, float] = {name: 1.0 / hz for name, (_, hz) in STREAMS.items()}
+        rates = SITL_STREAM_HZ if sitl_profile else {name: hz for name, (_, hz) in STREAMS.items()}
+        self._intervals: dict[str, float] = {name: 1.0 / rates[name] for name in STREAMS}
         self._next_emit: dict[str, float] = dict.fromkeys(STREAMS, 0.0)
         self._next_hb_s = 0.0
         self._imu: Any = None
@@ -1152,6 +1180,8 @@ class MavlinkVehicle:
 
     def _statustext(self, text: str) -> None:
         if text:
+            if self.sitl_profile:
+                text = text[:49] + "\t"  # PX4 v1.15's texts end with a tab
             self._send(
                 mavlink2.MAVLink_statustext_message(mavlink2.MAV_SEVERITY_CRITICAL, text[:50].encode(), 0, 0)
             )
@@ -1251,7 +1281,7 @@ class MavlinkVehicle:
         if t >= self._next_hb_s:
             self._next_hb_s = t + HEARTBEAT_PERIOD_S
             self._heartbeat()
-        boot_ms = int(t * 1000.0) & 0xFFFFFFFF
+        boot_ms = int(t * self.clock_skew * 1000.0) & 0xFFFFFFFF
         imu = self._imu
         for name, next_t in self._next_emit.items():
             if t < next_t:
@@ -1264,7 +1294,7 @@ class MavlinkVehicle:
                         boot_ms,
                         imu.roll_rad,
                         imu.pitch_rad,
-                        imu.yaw_rad,
+                        _wrap(imu.yaw_rad + self.yaw_offset_rad),
                         imu.rate_x_rad_s,
                         imu.rate_y_rad_s,
                         imu.rate_z_rad_s,
@@ -1288,7 +1318,7 @@ class MavlinkVehicle:
             elif name == "HIGHRES_IMU" and imu is not None:
                 self._send(
                     mavlink2.MAVLink_highres_imu_message(
-                        int(imu.timestamp_s * 1e6),
+                        int(imu.timestamp_s * self.clock_skew * 1e6),
                         imu.acc_x_m_s2,
                         imu.acc_y_m_s2,
                         imu.acc_z_m_s2,
@@ -1360,6 +1390,8 @@ class MavlinkVehicle:
 
     def _send_rc(self, boot_ms: int) -> None:
         if not self.cmd.rc_present:
+            if self.sitl_profile and not self.cmd.rc_ever:
+                return  # PX4 without an RC sends no RC_CHANNELS at all
             self._send(mavlink2.MAVLink_rc_channels_message(boot_ms, 0, *([0] * 18), 0))
             return
         r, p, y, thr = self._sticks
@@ -1508,6 +1540,9 @@ def run_mavlink_vehicle(
     event_log: str | None = None,
     signing_key: bytes | None = None,
     preflight_failure: str | None = None,
+    clock_skew: float = 1.0,
+    yaw_offset_rad: float = 0.0,
+    sitl_profile: bool = False,
 ) -> int:
     """Run the simulated PX4 vehicle until SIGINT/SIGTERM or ``duration_s`` (blocking).
 
@@ -1529,6 +1564,9 @@ def run_mavlink_vehicle(
         event_log=event_log,
         signing_key=signing_key,
         preflight_failure=preflight_failure,
+        clock_skew=clock_skew,
+        yaw_offset_rad=yaw_offset_rad,
+        sitl_profile=sitl_profile,
     )
     return run_with_signals(
         veh.run,
@@ -1576,6 +1614,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--event-log", default=None)
     ap.add_argument("--preflight-fail", default=None, metavar="TEXT", help="refuse arming with this text")
     ap.add_argument("--signing-key", default=None, metavar="HEX", help="32-byte MAVLink 2 key, hex")
+    ap.add_argument("--clock-skew", type=float, default=1.0, help="autopilot clock rate vs wall time")
+    ap.add_argument("--yaw-offset-deg", type=float, default=0.0, help="EKF heading error")
+    ap.add_argument("--sitl-profile", action="store_true", help="behave like a stock PX4 v1.15 SITL")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
@@ -1594,6 +1635,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             event_log=args.event_log,
             preflight_failure=args.preflight_fail,
             signing_key=bytes.fromhex(args.signing_key) if args.signing_key else None,
+            clock_skew=args.clock_skew,
+            yaw_offset_rad=math.radians(args.yaw_offset_deg),
+            sitl_profile=args.sitl_profile,
         )
     except (ConfigError, ValueError, IndexError) as exc:
         sys.stderr.write(f"sim-vehicle: error: {exc}\n")

@@ -8,6 +8,7 @@ ignorant of the others.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 from flightstack.core.disturbances import DisturbanceSet
@@ -63,11 +64,13 @@ def sim_config(spec: Any) -> Any:
             if s.mismatch.thrust_constant_frac is not None
             else m.thrust_coeff_scale,
         )
-    if s.wind_ned_m_s is not None or s.gust_sigma_m_s is not None:
+    gust_tau_s = getattr(s, "gust_tau_s", None)
+    if s.wind_ned_m_s is not None or s.gust_sigma_m_s is not None or gust_tau_s is not None:
         kw["wind"] = dataclasses.replace(
             cfg.wind,
             steady_ned_m_s=tuple(s.wind_ned_m_s) if s.wind_ned_m_s is not None else cfg.wind.steady_ned_m_s,
             gust_sigma_m_s=s.gust_sigma_m_s if s.gust_sigma_m_s is not None else cfg.wind.gust_sigma_m_s,
+            gust_tau_s=gust_tau_s if gust_tau_s is not None else cfg.wind.gust_tau_s,
         )
     if s.ground_texture_norm is not None or s.lighting_norm is not None:
         kw["ground"] = dataclasses.replace(
@@ -83,6 +86,24 @@ def sim_config(spec: Any) -> Any:
     if forces:
         kw["forces"] = DisturbanceSet(forces)
     return dataclasses.replace(cfg, **kw) if kw else cfg
+
+
+#: margin over 1.5x the mission's fastest reference speed before the estimated speed is judged
+#: impossible (blown away or diverged) [m/s]
+SPEED_MARGIN_M_S = 1.5
+
+
+def reference_speeds(runner: Any, step_s: float = 0.05) -> tuple[float, float]:
+    """The mission reference's peak horizontal and vertical speeds [m/s], sampled."""
+    traj = runner.trajectory
+    t_end = runner.duration_s()
+    h = v = 0.0
+    n = int(t_end / step_s) + 1
+    for i in range(n):
+        st = traj.sample(i * step_s)
+        h = max(h, math.hypot(st[3], st[4]))
+        v = max(v, abs(st[5]))
+    return h, v
 
 
 class Components:
@@ -139,6 +160,7 @@ class Components:
         )
         self.freeze_windows = tuple((f.start_s, f.end_s) for f in spec.faults if f.name == "loop_freeze")
         g = spec.geofence
+        ref_h, ref_v = reference_speeds(self.runner)
         kind = BACKEND_KIND[uri.kind]
         if uri.kind == "px4" and uri.options.get("position") == "vehicle":
             kind = "px4_vehicle_estimate"
@@ -153,6 +175,12 @@ class Components:
             fence_y_min_m=g.y_min_m,
             fence_y_max_m=g.y_max_m,
             fence_alt_max_m=g.max_altitude_m,
+            # estimated speed beyond what the mission flies plus a margin: blind descent
+            max_speed_m_s=1.5 * ref_h + SPEED_MARGIN_M_S,
+            max_vz_m_s=1.5 * ref_v + SPEED_MARGIN_M_S,
+            # in the in-process simulator only a scripted pilot can take over; without one,
+            # "hand over" means a blind descent (on hardware the pilot / the vehicle's failsafe)
+            manual_fallback=(uri.kind != "sim") or bool(spec.pilot),
         )
         self.supervisor = Supervisor(self.supervisor_params)
         # ``rc: optional`` (mission key or ``run --rc``): bench and SITL flights with no transmitter
@@ -177,6 +205,10 @@ class Components:
     def make_inputs(self, **kw: Any) -> Any:
         from flightstack.safety.supervisor import SupervisorInputs
 
+        if not self.uses_companion_estimate:
+            # position=vehicle: PX4's EKF2 fuses its own sensors and the stack reads no PX4FLOW;
+            # the estimate's own health (VehicleEstimator: PX4 position fresh) stands in for them
+            kw.update(flow_age_s=0.0, range_age_s=0.0, flow_quality=255)
         return SupervisorInputs(**kw)
 
     def prearm(self, inputs: Any) -> list[str]:
@@ -237,7 +269,7 @@ def open_backend(
                 PilotAction(p.t_s, p.action, p.roll_norm, p.pitch_norm, p.yaw_norm, p.throttle_norm)
                 for p in spec.pilot
             ),
-            tuple(FaultWindow(f.name, f.start_s, f.end_s) for f in spec.faults if f.name != "loop_freeze"),
+            tuple(FaultWindow.from_spec(f) for f in spec.faults if f.name != "loop_freeze"),
         )
         return b
     return open_hardware_backend(uri, nominal_vehicle(spec).mass_kg)

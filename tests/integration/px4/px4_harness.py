@@ -96,6 +96,7 @@ def spawn_vehicle(
     pilot: Sequence[str] = (),
     seed: int = 0,
     signing_key: bytes | None = None,
+    extra: Sequence[str] = (),
 ) -> VehicleProc:
     port = free_udp_port()
     flow_port = free_udp_port() if flow else None
@@ -124,6 +125,7 @@ def spawn_vehicle(
         cmd += ["--signing-key", signing_key.hex()]
     if not rc:
         cmd.append("--no-rc")
+    cmd += list(extra)
     env = {**os.environ, "MAVLINK20": "1", "PYTHONPATH": str(REPO)}
     with open(err_path, "wb") as err:
         proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=err)
