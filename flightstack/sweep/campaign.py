@@ -117,6 +117,7 @@ REGISTRY: dict[str, ParamDef] = {
         _P("fault_start_s", "fault", "fault start, mission time [s] (default 5)"),
         _P("fault_duration_s", "fault", "fault duration [s] (default 2)"),
         _P("fault_value", "fault", "the fault's optional value (kinds that take one)"),
+        _P("fault_motor", "fault", "the motor (1..4) of a motor fault"),
         # ---- estimator, control law, parameter set
         _P("estimator", "mission", "estimator mode (paper | fused)", "estimator.mode", categorical=True),
         _P("position_law", "mission", "position loop law", "controller.position", categorical=True),
@@ -489,6 +490,8 @@ def build_mission_data(
         }
         if "fault_value" in params:
             fault["value"] = params["fault_value"]
+        if "fault_motor" in params:
+            fault["motor"] = int(params["fault_motor"])
         data["faults"] = [*(data.get("faults") or []), fault]
     if "side_force_n" in params:
         start = float(params.get("side_force_start_s", 5.0))
