@@ -17,7 +17,10 @@ What is checked (docs/missions.md "expect"):
 - disturbances: ``peak_m`` (by magnitude) within ``[min_peak_m, max_peak_m]`` and
   ``recovery_s`` at most ``max_recovery_s`` (a disturbance that never recovered fails);
 - events: an event row with that name, whose detail contains the text as a whole word
-  (``detail: "->hold"`` matches the mode change ``mission->hold: ...``), inside the window.
+  (``detail: "->hold"`` matches the mode change ``mission->hold: ...``), inside the window;
+- whole flight (``whole_flight:``): the report's ``whole_flight`` figures over every row of
+  the log (WHOLE_FLIGHT_FIGURES: limit key -> report key); the truth figures are skipped when
+  the log has no truth (``whole_flight.truth`` false), like ``rmse_true_m``.
 A figure the report does not have (null, NaN, missing) fails the limit that needs it.
 """
 
@@ -28,9 +31,28 @@ import re
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-from flightstack.mission.spec import AttitudeLimits, AxisLimits, DisturbanceLimits, Expectations, Window
+from flightstack.mission.spec import (
+    AttitudeLimits,
+    AxisLimits,
+    DisturbanceLimits,
+    Expectations,
+    WholeFlightLimits,
+    Window,
+)
 
 WindowKey = Window | None
+
+# ``expect: whole_flight:`` key -> (the report's ``whole_flight`` key, needs truth, "max" or "min",
+# unit); flightstack/report/metrics.py defines the figures.
+WHOLE_FLIGHT_FIGURES: dict[str, tuple[str, bool, str, str]] = {
+    "max_excursion_true_m": ("max_excursion_true_m", True, "max", "m"),
+    "max_excursion_m": ("max_excursion_m", False, "max", "m"),
+    "max_outside_fence_true_m": ("max_outside_fence_true_m", True, "max", "m"),
+    "max_altitude_true_m": ("max_altitude_true_m", True, "max", "m"),
+    "max_touchdown_speed_m_s": ("touchdown_speed_true_m_s", True, "max", "m/s"),
+    "max_divergence_m": ("max_divergence_m", True, "max", "m"),
+    "min_airborne_s": ("time_airborne_true_s", True, "min", "s"),
+}
 
 
 def windows_needed(expect: Expectations) -> list[WindowKey]:
@@ -50,7 +72,7 @@ def windows_needed(expect: Expectations) -> list[WindowKey]:
     for lim in expect.limits:
         if lim.window_s not in out:
             out.append(lim.window_s)
-    if expect.disturbances and None not in out:
+    if (expect.disturbances or expect.whole_flight is not None) and None not in out:
         out.append(None)
     return out
 
@@ -132,6 +154,28 @@ def _check_disturbance(out: list[str], dl: DisturbanceLimits, d: Mapping[str, An
             out.append(f"{name}: never recovered (max_recovery_s {dl.max_recovery_s:g} s)")
         elif rec > dl.max_recovery_s:
             out.append(f"{name}: recovery {rec:.2f} s > max_recovery_s {dl.max_recovery_s:g} s")
+
+
+def _check_whole_flight(out: list[str], wl: WholeFlightLimits, summary: Mapping[str, Any] | None) -> None:
+    wf = summary.get("whole_flight") if summary is not None else None
+    if not isinstance(wf, Mapping):
+        out.append("whole_flight: the report has no whole-flight section")
+        return
+    has_truth = wf.get("truth") is True
+    for key, limit in wl.items():
+        report_key, needs_truth, kind, unit = WHOLE_FLIGHT_FIGURES[key]
+        if needs_truth and not has_truth:
+            continue  # hardware: no truth to judge (as rmse_true_m)
+        value = _number(wf.get(report_key))
+        if value is None:
+            if report_key != "touchdown_speed_true_m_s":
+                out.append(f"whole_flight.{key}: not in the report (limit {limit:g} {unit})")
+            else:
+                out.append(f"whole_flight.{key}: no touchdown in the log (limit {limit:g} {unit})")
+        elif kind == "max" and value > limit:
+            out.append(f"whole_flight.{key} = {value:.4g} {unit} > {limit:g} {unit} over the whole flight")
+        elif kind == "min" and value < limit:
+            out.append(f"whole_flight.{key} = {value:.4g} {unit} < {limit:g} {unit} over the whole flight")
 
 
 def _failsafe_name(detail: str) -> str:
@@ -224,6 +268,10 @@ def evaluate(
                 failures.append(f"{who}: not in the report (no disturbance_on event logged?)")
             for d in matched:
                 _check_disturbance(failures, dl, d)
+
+    # ---- whole flight
+    if expect.whole_flight is not None:
+        _check_whole_flight(failures, expect.whole_flight, by_window.get(None))
 
     # ---- events
     for ee in expect.events:

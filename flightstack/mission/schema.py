@@ -31,8 +31,10 @@ from flightstack.mission import limits as L
 from flightstack.mission.spec import (
     DIRECTIONS,
     ESTIMATOR_MODES,
+    FAULT_FIELDS,
     FAULT_NAMES,
     FEEDFORWARDS,
+    GUST_TAU_RANGE_S,
     LOOP_CONTROLLERS,
     PARAM_SETS,
     PILOT_ACTIONS,
@@ -94,15 +96,15 @@ KEYS: dict[str, tuple[str, ...]] = {
     "disturbances": ("name", "point", "kind", "start_s", "end_s", "frequency_hz", "phase_deg")
     + tuple(f"{q}_{u}" for q in ("magnitude", "amplitude") for u in ("deg", "nm", "n")),
     "pilot": ("t_s", "action", "roll_norm", "pitch_norm", "yaw_norm", "throttle_norm"),
-    "faults": ("name", "start_s", "end_s"),
+    "faults": ("name", "start_s", "end_s", "value", "motor", "gyro_rad_s", "accel_m_s2"),
     "expect": ("no_failsafe", "failsafe", "window_s", "limits", "disturbances", "events") + _LIMIT_KEYS,
     "expect.limits": ("window_s",) + _LIMIT_KEYS,
     "expect.disturbances": ("name", "min_peak_m", "max_peak_m", "max_recovery_s"),
     "expect.events": ("event", "detail", "window_s"),
     "expect.axes_m": ("x", "y", "z"),
     "expect.axes_deg": ("roll", "pitch", "yaw"),
-    "sim": ("wind_ned_m_s", "gust_sigma_m_s", "mismatch", "ground_texture_norm", "lighting_norm",
-            "payload_change", "battery_sag"),
+    "sim": ("wind_ned_m_s", "gust_sigma_m_s", "gust_tau_s", "mismatch", "ground_texture_norm",
+            "lighting_norm", "payload_change", "battery_sag"),
     "sim.mismatch": ("mass_frac", "inertia_frac", "thrust_constant_frac"),
     "sim.payload_change": ("t_s", "mass_kg"),
 }  # fmt: skip
@@ -757,6 +759,27 @@ def _pilot(v: Value | None, duration_s: float) -> tuple[PilotEvent, ...]:
     return tuple(out)
 
 
+def _fault_fields(m: Mapping, name: str) -> dict[str, Any]:
+    """The optional magnitudes of one fault (FAULT_FIELDS says which keys a kind takes)."""
+    allowed = FAULT_FIELDS.get(name, {})
+    out: dict[str, Any] = {}
+    for key in ("value", "motor", "gyro_rad_s", "accel_m_s2"):
+        kv = m.get(key)
+        if kv is None:
+            continue
+        if key not in allowed:
+            takes = f"; it takes {', '.join(allowed)}" if allowed else "; it takes no magnitude"
+            raise kv.error(f"{name} takes no {key}{takes}")
+        lo, hi, unit = allowed[key]
+        if key == "motor":
+            out[key] = kv.integer(lo=int(lo), hi=int(hi))
+        else:
+            out[key] = kv.number(lo=lo, hi=hi, unit=unit)
+        if name == "side_force" and out[key] == 0.0:
+            raise kv.error("a side force of 0 N is no fault")
+    return out
+
+
 def _faults(v: Value | None, duration_s: float) -> tuple[FaultSpec, ...]:
     if v is None:
         return ()
@@ -777,7 +800,7 @@ def _faults(v: Value | None, duration_s: float) -> tuple[FaultSpec, ...]:
         for f in out:
             if f.name == name and start < f.end_s and f.start_s < end:
                 raise sv.error(f"overlaps the earlier {name} fault ({f.start_s:g} to {f.end_s:g} s)")
-        out.append(FaultSpec(name=name, start_s=start, end_s=end, line=item.line))
+        out.append(FaultSpec(name=name, start_s=start, end_s=end, line=item.line, **_fault_fields(m, name)))
     return tuple(out)
 
 
@@ -925,10 +948,11 @@ def _sim(v: Value | None, duration_s: float) -> SimSpec:
     if mv is not None:
         mm = mv.mapping(KEYS["sim.mismatch"], "mismatch fractions")
         b = {"lo": -L.MAX_MISMATCH_FRAC, "hi": L.MAX_MISMATCH_FRAC}
+        # a block replaces the default mismatch as a whole: a field it does not name is 0
         mismatch = MismatchSpec(
-            mass_frac=_opt_num(mm, "mass_frac", None, **b),
-            inertia_frac=_opt_num(mm, "inertia_frac", None, **b),
-            thrust_constant_frac=_opt_num(mm, "thrust_constant_frac", None, **b),
+            mass_frac=_num(mm, "mass_frac", 0.0, **b),
+            inertia_frac=_num(mm, "inertia_frac", 0.0, **b),
+            thrust_constant_frac=_num(mm, "thrust_constant_frac", 0.0, **b),
         )
     payload = None
     pv = m.get("payload_change")
@@ -945,6 +969,7 @@ def _sim(v: Value | None, duration_s: float) -> SimSpec:
     return SimSpec(
         wind_ned_m_s=wind,
         gust_sigma_m_s=_opt_num(m, "gust_sigma_m_s", None, lo=0.0, hi=L.MAX_WIND_M_S, unit="m/s"),
+        gust_tau_s=_opt_num(m, "gust_tau_s", None, lo=GUST_TAU_RANGE_S[0], hi=GUST_TAU_RANGE_S[1], unit="s"),
         mismatch=mismatch,
         ground_texture_norm=_opt_num(m, "ground_texture_norm", None, lo=0.0, hi=1.0),
         lighting_norm=_opt_num(m, "lighting_norm", None, lo=0.0, hi=1.0),

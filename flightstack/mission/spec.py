@@ -36,7 +36,31 @@ FEEDFORWARDS = ("paper", "physical")
 ESTIMATOR_MODES = ("paper", "fused")
 DIRECTIONS = ("cw", "ccw")
 PILOT_ACTIONS = ("take_over", "sticks", "release")
-FAULT_NAMES = ("flow_loss", "sonar_loss", "imu_loss", "link_loss", "loop_freeze", "rc_loss")
+FAULT_NAMES = (
+    "flow_loss",
+    "sonar_loss",
+    "imu_loss",
+    "link_loss",
+    "loop_freeze",
+    "rc_loss",
+    "sonar_stuck",
+    "sonar_spike",
+    "flow_quality_collapse",
+    "imu_frozen",
+    "imu_bias_jump",
+    "motor_efficiency",
+    "side_force",
+    "gusts",
+)
+# The magnitudes each fault kind accepts: key -> (lo, hi, unit); absent keys are errors. Units and
+# defaults: docs/missions.md (the simulator's defaults are sim_backend.sim.FAULT_DEFAULTS).
+FAULT_FIELDS: dict[str, dict[str, tuple[float, float, str]]] = {
+    "sonar_spike": {"value": (0.1, 10.0, "spikes/s")},  # at most one per reading of a 10 Hz sonar
+    "imu_bias_jump": {"gyro_rad_s": (-0.5, 0.5, "rad/s"), "accel_m_s2": (-3.0, 3.0, "m/s^2")},
+    "motor_efficiency": {"value": (0.5, 1.0, ""), "motor": (1, 4, "")},
+    "side_force": {"value": (-L.MAX_DIST_FORCE_N, L.MAX_DIST_FORCE_N, "N")},
+    "gusts": {"value": (0.0, L.MAX_WIND_M_S, "m/s")},
+}
 # Failsafe names the safety supervisor and runtime report (flightstack/safety/rules.py); an
 # ``expect: failsafe:`` outside this list is accepted (new rules may come) but docs list these.
 KNOWN_FAILSAFES = (
@@ -481,11 +505,21 @@ class PilotEvent:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class FaultSpec:
-    """An injected fault from ``start_s`` to ``end_s`` (mission time; inf: to the end)."""
+    """An injected fault from ``start_s`` to ``end_s`` (mission time; inf: to the end).
+
+    Magnitudes (None: the simulator's default; only the keys :data:`FAULT_FIELDS` lists for the
+    fault's name are allowed): ``value`` (sonar_spike spikes/s, motor_efficiency thrust fraction,
+    side_force N towards east, gusts sigma m/s), ``motor`` (motor_efficiency, 1..4),
+    ``gyro_rad_s`` / ``accel_m_s2`` (imu_bias_jump, on every axis; one named, the other is 0).
+    """
 
     name: str
     start_s: float
     end_s: float = math.inf
+    value: float | None = None
+    motor: int | None = None
+    gyro_rad_s: float | None = None
+    accel_m_s2: float | None = None
     line: int = field(default=0, compare=False)  # source line (metadata)
 
     def __post_init__(self) -> None:
@@ -493,15 +527,37 @@ class FaultSpec:
             raise ConfigError(f"name must be one of {', '.join(FAULT_NAMES)}", where="FaultSpec")
         if not (self.end_s > self.start_s >= 0.0):
             raise ConfigError("need 0 <= start_s < end_s", where="FaultSpec")
+        allowed = FAULT_FIELDS.get(self.name, {})
+        for key in ("value", "motor", "gyro_rad_s", "accel_m_s2"):
+            v = getattr(self, key)
+            if v is None:
+                continue
+            if key not in allowed:
+                raise ConfigError(f"{self.name} takes no {key}", where=f"FaultSpec.{key}")
+            lo, hi, unit = allowed[key]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ConfigError(f"must be a finite number, got {v!r}", where=f"FaultSpec.{key}")
+            if key == "motor" and not isinstance(v, int):
+                raise ConfigError(f"must be an integer 1..4, got {v!r}", where="FaultSpec.motor")
+            if not lo <= v <= hi:
+                raise ConfigError(f"must be in [{lo:g}, {hi:g}] {unit}".rstrip(), where=f"FaultSpec.{key}")
+        if self.name == "side_force" and self.value == 0.0:
+            raise ConfigError("a side force of 0 N is no fault", where="FaultSpec.value")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class MismatchSpec:
-    """Plant versus controller-nominal mismatch, ``(plant - nominal) / nominal``; None: default."""
+    """Plant versus controller-nominal mismatch, ``(plant - nominal) / nominal``.
 
-    mass_frac: float | None = None
-    inertia_frac: float | None = None
-    thrust_constant_frac: float | None = None
+    The rule (issue 20): a ``sim: {mismatch: {...}}`` block replaces the simulator's default
+    mismatch as a whole, so a field the block does not name is 0 (no mismatch on it); without a
+    block (``SimSpec.mismatch`` None) the simulator's default mismatch stays. None here is kept
+    for code that builds a spec by hand and means "the simulator's default for this field".
+    """
+
+    mass_frac: float | None = 0.0
+    inertia_frac: float | None = 0.0
+    thrust_constant_frac: float | None = 0.0
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -512,12 +568,16 @@ class PayloadChange:
     mass_kg: float
 
 
+GUST_TAU_RANGE_S = (0.05, 60.0)  # sim.gust_tau_s limits: a 20-sample gust to a minute-long one
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class SimSpec:
     """Simulator settings (ignored by hardware backends); None leaves the simulator's default."""
 
     wind_ned_m_s: Vec3 | None = None
     gust_sigma_m_s: float | None = None
+    gust_tau_s: float | None = None  # gust correlation time (first-order Gauss-Markov)
     mismatch: MismatchSpec | None = None
     ground_texture_norm: float | None = None
     lighting_norm: float | None = None
