@@ -138,6 +138,31 @@ def build_parser() -> argparse.ArgumentParser:
         "--event-log", default=None, metavar="FILE", help="MAVLink: JSON-lines log of vehicle events"
     )
 
+    sb = sub.add_parser(
+        "standby", help="the companion daemon: status, pre-arm checks, missions on the pilot's switch"
+    )
+    sb.add_argument(
+        "config", nargs="?", default="/etc/flightstack/flightstack.toml", help="config file (TOML)"
+    )
+    for name, text in (
+        ("submit", "fly a mission on the standby daemon"),
+        ("status", "the standby daemon's state"),
+        ("abort", "land the current flight now"),
+        ("pilot", "hand the current flight over to the pilot"),
+    ):
+        cp = sub.add_parser(name, help=text)
+        if name == "submit":
+            cp.add_argument("mission", help="mission YAML file")
+        cp.add_argument(
+            "--socket", default=None, help="daemon socket (default /run/flightstack/flightstack.sock)"
+        )
+        cp.add_argument("--json", action="store_true")
+    lg = sub.add_parser("logs", help="the last flights on this companion")
+    lg.add_argument("--dir", default=None, help="log directory (default: the standby config's, else runs)")
+    lg.add_argument("--config", default=None, help="standby config whose log directory to list")
+    lg.add_argument("-n", type=int, default=10, help="how many flights (default 10)")
+    lg.add_argument("--json", action="store_true")
+
     b = sub.add_parser("bench", help="benchmarks")
     b.add_argument("--quick", action="store_true")
     b.add_argument("--json", action="store_true")
@@ -209,7 +234,37 @@ def _dispatch(args: argparse.Namespace) -> int:
         from flightstack.sweep.cli import sweep_main
 
         return sweep_main(args)
+    if args.command in ("standby", "submit", "status", "abort", "pilot", "logs"):
+        return _standby_commands(args)
     raise ConfigError(f"unknown command {args.command!r}")
+
+
+def _standby_commands(args: argparse.Namespace) -> int:
+    if args.command == "standby":
+        from flightstack.standby.daemon import standby_main
+
+        return standby_main(args.config)
+    if args.command == "logs":
+        from flightstack.standby.client import logs_main
+
+        log_dir = args.dir
+        if log_dir is None:
+            import os
+
+            from flightstack.standby.config import DEFAULT_CONFIG_PATH, load_config
+
+            cfg_path = args.config or (DEFAULT_CONFIG_PATH if os.path.exists(DEFAULT_CONFIG_PATH) else None)
+            log_dir = load_config(cfg_path).log_dir if cfg_path else "runs"
+        return logs_main(log_dir, args.n, args.json)
+    from flightstack.standby.client import client_main
+    from flightstack.standby.config import DEFAULT_SOCKET_PATH
+
+    return client_main(
+        args.command,
+        socket_path=args.socket or DEFAULT_SOCKET_PATH,
+        mission=getattr(args, "mission", None),
+        as_json=args.json,
+    )
 
 
 def _sim_vehicle(args: argparse.Namespace) -> int:
