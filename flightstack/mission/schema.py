@@ -67,6 +67,7 @@ from flightstack.mission.spec import (
     TakeoffSegment,
     TrackingLimits,
     WaypointsSegment,
+    WholeFlightLimits,
     Window,
 )
 from flightstack.mission.trajectory import (
@@ -97,7 +98,11 @@ KEYS: dict[str, tuple[str, ...]] = {
     + tuple(f"{q}_{u}" for q in ("magnitude", "amplitude") for u in ("deg", "nm", "n")),
     "pilot": ("t_s", "action", "roll_norm", "pitch_norm", "yaw_norm", "throttle_norm"),
     "faults": ("name", "start_s", "end_s", "value", "motor", "gyro_rad_s", "accel_m_s2"),
-    "expect": ("no_failsafe", "failsafe", "window_s", "limits", "disturbances", "events") + _LIMIT_KEYS,
+    "expect": ("no_failsafe", "failsafe", "window_s", "limits", "disturbances", "events", "whole_flight")
+    + _LIMIT_KEYS,
+    "expect.whole_flight": ("max_excursion_true_m", "max_excursion_m", "max_outside_fence_true_m",
+                            "max_altitude_true_m", "max_touchdown_speed_m_s", "max_divergence_m",
+                            "min_airborne_s"),
     "expect.limits": ("window_s",) + _LIMIT_KEYS,
     "expect.disturbances": ("name", "min_peak_m", "max_peak_m", "max_recovery_s"),
     "expect.events": ("event", "detail", "window_s"),
@@ -846,6 +851,30 @@ def _tracking(m: Mapping, window: Window | None, line: int) -> TrackingLimits:
     )
 
 
+def _whole_flight(v: Value | None, duration_s: float) -> WholeFlightLimits | None:
+    if v is None:
+        return None
+    m = v.mapping(KEYS["expect.whole_flight"], "whole-flight limits")
+    if not m.values:
+        raise v.error("give at least one of " + ", ".join(KEYS["expect.whole_flight"]))
+    dist = {"lo": 0.0, "lo_open": True, "hi": L.MAX_FENCE_EXTENT_M, "unit": "m"}
+    return WholeFlightLimits(
+        max_excursion_true_m=_opt_num(m, "max_excursion_true_m", None, **dist),
+        max_excursion_m=_opt_num(m, "max_excursion_m", None, **dist),
+        # 0 is a limit here: "never outside the fence"
+        max_outside_fence_true_m=_opt_num(
+            m, "max_outside_fence_true_m", None, lo=0.0, hi=L.MAX_FENCE_EXTENT_M, unit="m"
+        ),
+        max_altitude_true_m=_opt_num(m, "max_altitude_true_m", None, **dist),
+        max_touchdown_speed_m_s=_opt_num(
+            m, "max_touchdown_speed_m_s", None, lo=0.0, lo_open=True, hi=L.MAX_SPEED_M_S, unit="m/s"
+        ),
+        max_divergence_m=_opt_num(m, "max_divergence_m", None, **dist),
+        min_airborne_s=_opt_num(m, "min_airborne_s", None, lo=0.0, lo_open=True, hi=duration_s, unit="s"),
+        line=v.line,
+    )
+
+
 def _expect(v: Value | None, duration_s: float, disturbances: tuple[Disturbance, ...]) -> Expectations:
     if v is None:
         return Expectations()
@@ -927,6 +956,7 @@ def _expect(v: Value | None, duration_s: float, disturbances: tuple[Disturbance,
         limits=tuple(limits),
         disturbances=tuple(dist),
         events=tuple(events),
+        whole_flight=_whole_flight(m.get("whole_flight"), duration_s),
         line=v.line,
     )
 

@@ -461,6 +461,39 @@ class EventExpectation:
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class WholeFlightLimits:
+    """Limits on the report's whole-flight figures (every row of the log, whatever the mode; see
+    flightstack/report/metrics.py and docs/log-format.md "Whole flight"); None: not checked.
+
+    Every figure but ``max_excursion_m`` (the estimate's) comes from the simulator's truth and
+    is skipped when the log has none, as ``rmse_true_m`` is. ``max_outside_fence_true_m`` may
+    be 0 (never outside the fence).
+    """
+
+    max_excursion_true_m: float | None = None
+    max_excursion_m: float | None = None
+    max_outside_fence_true_m: float | None = None
+    max_altitude_true_m: float | None = None
+    max_touchdown_speed_m_s: float | None = None
+    max_divergence_m: float | None = None
+    min_airborne_s: float | None = None
+    line: int = field(default=0, compare=False)  # source line (metadata)
+
+    def items(self) -> tuple[tuple[str, float], ...]:
+        """The (key, limit) pairs that are set, in declaration order."""
+        names = (
+            "max_excursion_true_m",
+            "max_excursion_m",
+            "max_outside_fence_true_m",
+            "max_altitude_true_m",
+            "max_touchdown_speed_m_s",
+            "max_divergence_m",
+            "min_airborne_s",
+        )
+        return tuple((n, v) for n in names if (v := getattr(self, n)) is not None)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Expectations:
     """What makes ``flightstack run`` exit 0. See :func:`flightstack.mission.expect.evaluate`.
 
@@ -474,6 +507,7 @@ class Expectations:
     limits: tuple[TrackingLimits, ...] = ()
     disturbances: tuple[DisturbanceLimits, ...] = ()
     events: tuple[EventExpectation, ...] = ()
+    whole_flight: WholeFlightLimits | None = None
     line: int = field(default=0, compare=False)  # source line (metadata)
 
 
