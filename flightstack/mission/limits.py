@@ -32,6 +32,12 @@ MAX_YAW_RATE_DEG_S = 90.0
 MAX_YAW_RATE_RAD_S = math.radians(MAX_YAW_RATE_DEG_S)
 MAX_YAW_ACCEL_DEG_S2 = 180.0  # so that even a small turn is not a yaw-torque spike
 MAX_YAW_ACCEL_RAD_S2 = math.radians(MAX_YAW_ACCEL_DEG_S2)
+# Relative turns (segment `turn`): the default rate is a third of the limit, a gentle turn.
+DEFAULT_TURN_RATE_DEG_S = 30.0
+# Position steps (segment `step`): the reference jumps, so the whole step is tracking error at
+# once and the controllers saturate; these keep that saturation short (docs/missions.md).
+MAX_STEP_XY_M = 1.0
+MAX_STEP_Z_M = 0.5
 
 # ----------------------------------------------------------------------------- altitude
 # The PX4FLOW sonar reads 0.3 to 5 m; below 0.3 m it reads nothing useful (the dead zone the

@@ -64,8 +64,10 @@ from flightstack.mission.spec import (
     Point,
     Segment,
     SimSpec,
+    StepSegment,
     TakeoffSegment,
     TrackingLimits,
+    TurnSegment,
     WaypointsSegment,
     WholeFlightLimits,
     Window,
@@ -168,6 +170,21 @@ def _opt_str(m: Mapping, key: str, default: str, choices: tuple[str, ...] | None
 def _deg(m: Mapping, key: str, lo: float = -360.0, hi: float = 360.0) -> float | None:
     v = m.get(key)
     return None if v is None else math.radians(v.number(lo=lo, hi=hi, unit="deg"))
+
+
+def _heading(m: Mapping, key: str = "yaw_deg") -> float | None:
+    """An absolute heading target [deg] -> rad; inside (-360, 360) (360 would be north again,
+    which a relative ``turn`` says unambiguously)."""
+    v = m.get(key)
+    if v is None:
+        return None
+    deg = v.number(unit="deg")
+    if not -360.0 < deg < 360.0:
+        raise v.error(
+            f"heading {deg:g} deg is outside (-360, 360) deg (0 north, 90 east); "
+            "for a full turn use '- turn: {turn_deg: 360}'"
+        )
+    return math.radians(deg)
 
 
 def _name(m: Mapping) -> str:
@@ -279,15 +296,15 @@ def _point(v: Value, fence: Geofence, *, allow_yaw: bool) -> Point:
     x = m.require("x_m").number(lo=-L.MAX_FENCE_EXTENT_M, hi=L.MAX_FENCE_EXTENT_M, unit="m")
     y = m.require("y_m").number(lo=-L.MAX_FENCE_EXTENT_M, hi=L.MAX_FENCE_EXTENT_M, unit="m")
     _check_xy(m.require("x_m"), x, y, fence)
-    return Point(
-        x_m=x, y_m=y, z_m=_z(m, fence, required=False), yaw_rad=_deg(m, "yaw_deg") if allow_yaw else None
-    )
+    return Point(x_m=x, y_m=y, z_m=_z(m, fence, required=False), yaw_rad=_heading(m) if allow_yaw else None)
 
 
 SEGMENT_KEYS: dict[str, tuple[str, ...]] = {
     "takeoff": ("name", "altitude_m", "z_m", "climb_speed_m_s", "accel_m_s2"),
     "hover": ("name", "duration_s", "yaw_deg"),
     "goto": ("name", "x_m", "y_m", "z_m", "altitude_m", "speed_m_s", "duration_s", "yaw_deg", "accel_m_s2"),
+    "step": ("name", "x_m", "y_m", "z_m", "altitude_m", "hold_s"),
+    "turn": ("name", "turn_deg", "yaw_rate_deg_s"),
     "waypoints": ("name", "points", "speed_m_s", "dwell_s", "accel_m_s2"),
     "line": ("name", "start", "end", "speed_m_s", "approach_speed_m_s", "yaw_deg", "accel_m_s2"),
     "circle": (
@@ -389,13 +406,55 @@ def _segment(v: Value, fence: Geofence) -> tuple[Segment, Value]:
             duration_s=_num(
                 m, "duration_s", 1.0, lo=0.0, lo_open=True, hi=L.MAX_MISSION_DURATION_S, unit="s"
             ),
-            yaw_rad=_deg(m, "yaw_deg"),
+            yaw_rad=_heading(m),
+        ), body
+    if kind == "step":
+        sx = _opt_num(m, "x_m", None, lo=-L.MAX_FENCE_EXTENT_M, hi=L.MAX_FENCE_EXTENT_M, unit="m")
+        sy = _opt_num(m, "y_m", None, lo=-L.MAX_FENCE_EXTENT_M, hi=L.MAX_FENCE_EXTENT_M, unit="m")
+        sz = _z(m, fence, required=False)
+        if sx is None and sy is None and sz is None:
+            raise body.error("a step needs at least one of x_m, y_m, z_m/altitude_m")
+        sxv, syv = m.get("x_m"), m.get("y_m")
+        if sxv is not None or syv is not None:
+            _check_xy(
+                sxv or m.require("y_m"), sx if sx is not None else 0.0, sy if sy is not None else 0.0, fence
+            )
+        return StepSegment(
+            name=name,
+            line=line,
+            x_m=sx,
+            y_m=sy,
+            z_m=sz,
+            hold_s=m.require("hold_s", "how long to hold the step [s]").number(
+                lo=0.0, lo_open=True, hi=L.MAX_MISSION_DURATION_S, unit="s"
+            ),
+        ), body
+    if kind == "turn":
+        tv = m.require("turn_deg", "the relative heading change [deg], positive clockwise from above")
+        turn = tv.number(lo=-360.0, hi=360.0, unit="deg")
+        if turn == 0.0:
+            raise tv.error("a turn of 0 deg does nothing (use hover to wait)")
+        return TurnSegment(
+            name=name,
+            line=line,
+            turn_rad=math.radians(turn),
+            yaw_rate_rad_s=math.radians(
+                _num(
+                    m,
+                    "yaw_rate_deg_s",
+                    L.DEFAULT_TURN_RATE_DEG_S,
+                    lo=0.0,
+                    lo_open=True,
+                    hi=L.MAX_YAW_RATE_DEG_S,
+                    unit="deg/s",
+                )
+            ),
         ), body
     if kind == "goto":
         x = _opt_num(m, "x_m", None, lo=-L.MAX_FENCE_EXTENT_M, hi=L.MAX_FENCE_EXTENT_M, unit="m")
         y = _opt_num(m, "y_m", None, lo=-L.MAX_FENCE_EXTENT_M, hi=L.MAX_FENCE_EXTENT_M, unit="m")
         z = _z(m, fence, required=False)
-        yaw = _deg(m, "yaw_deg")
+        yaw = _heading(m)
         if x is None and y is None and z is None and yaw is None:
             raise body.error("goto needs at least one of x_m, y_m, z_m/altitude_m, yaw_deg")
         # With one coordinate given the other is only known in flight; (x, 0) and (0, y) inside
@@ -446,7 +505,7 @@ def _segment(v: Value, fence: Geofence) -> tuple[Segment, Value]:
             end=end,
             speed_m_s=_speed(m, "speed_m_s", L.DEFAULT_SPEED_M_S),
             approach_speed_m_s=_speed(m, "approach_speed_m_s", L.DEFAULT_SPEED_M_S),
-            yaw_rad=_deg(m, "yaw_deg"),
+            yaw_rad=_heading(m),
             accel_m_s2=_accel(m),
         ), body
     if kind == "circle":
@@ -484,7 +543,7 @@ def _segment(v: Value, fence: Geofence) -> tuple[Segment, Value]:
             laps=_num(m, "laps", 1.0, lo=0.0, lo_open=True, hi=L.MAX_LAPS),
             direction=_opt_str(m, "direction", "ccw", DIRECTIONS),
             start_angle_rad=_deg(m, "start_angle_deg"),
-            yaw_rad=_deg(m, "yaw_deg"),
+            yaw_rad=_heading(m),
             approach_speed_m_s=_speed(m, "approach_speed_m_s", L.DEFAULT_SPEED_M_S),
             accel_m_s2=_accel(m),
         ), body
@@ -525,7 +584,7 @@ def _segment(v: Value, fence: Geofence) -> tuple[Segment, Value]:
             axis_rad=axis,
             period_s=period,
             laps=_num(m, "laps", 1.0, lo=0.0, lo_open=True, hi=L.MAX_LAPS),
-            yaw_rad=_deg(m, "yaw_deg"),
+            yaw_rad=_heading(m),
             approach_speed_m_s=_speed(m, "approach_speed_m_s", L.DEFAULT_SPEED_M_S),
             accel_m_s2=_accel(m),
         ), body
@@ -590,6 +649,20 @@ def _blame(seg_value: Value, kind: str, role: str) -> Value:
     return seg_value
 
 
+def _check_step(before: tuple[float, ...], after: tuple[float, ...], seg_value: Value) -> None:
+    """A position step may jump at most MAX_STEP_XY_M horizontally and MAX_STEP_Z_M vertically."""
+    dxy = math.hypot(after[0] - before[0], after[1] - before[1])
+    dz = abs(after[2] - before[2])
+    b = ", ".join(f"{v:.2f}" for v in before[:3])
+    a = ", ".join(f"{v:.2f}" for v in after[:3])
+    for what, size, top in (("horizontal", dxy, L.MAX_STEP_XY_M), ("vertical", dz, L.MAX_STEP_Z_M)):
+        if size > top * (1 + TOL):
+            raise seg_value.error(
+                f"step: a {size:.2f} m {what} step (from ({b}) to ({a}) m) is above the {top:g} m "
+                "a step may jump; use goto for a longer move"
+            )
+
+
 def _check_trajectory(
     traj: Trajectory, segs: tuple[Segment, ...], blame: list[Value], fence: Geofence
 ) -> None:
@@ -599,10 +672,14 @@ def _check_trajectory(
     desc_max = L.MAX_DESCENT_SPEED_M_S * (1 + TOL)
     a_max = L.MAX_ACCEL_M_S2 * (1 + TOL)
     yaw_max = L.MAX_YAW_RATE_RAD_S * (1 + TOL)
+    prev_end: tuple[float, ...] | None = None
     for tp in traj.pieces:
         piece = tp.piece
         n = max(1, int(math.ceil(piece.duration_s / SAMPLE_DT_S)))
         seg = segs[tp.segment_index]
+        if seg.kind == "step" and prev_end is not None:
+            _check_step(prev_end, piece.at(0.0), blame[tp.segment_index])
+        prev_end = piece.end()
         for k in range(n + 1):
             t = piece.duration_s * k / n
             s = piece.at(t)

@@ -215,6 +215,44 @@ class GotoSegment:
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class StepSegment:
+    """A position step: the reference jumps to the point at the segment's start (velocity and
+    acceleration references zero) and stays there for ``hold_s``; None coordinates keep their
+    current value. The one segment whose start is not continuous (step responses)."""
+
+    kind: str = field(default="step", init=False)
+    name: str = ""
+    line: int = field(default=0, compare=False)  # source line (metadata)
+    x_m: float | None = None
+    y_m: float | None = None
+    z_m: float | None = None
+    hold_s: float = 5.0
+
+    def __post_init__(self) -> None:
+        _finite(self, "x_m", "y_m", "z_m")
+        _positive(self, "hold_s")
+        if self.x_m is None and self.y_m is None and self.z_m is None:
+            raise ConfigError("a step needs at least one of x_m, y_m, z_m", where="StepSegment")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TurnSegment:
+    """Turn in place by ``turn_rad`` relative to the current heading (positive: clockwise seen
+    from above, NED), at ``yaw_rate_rad_s`` once up to rate. ``2 pi`` is one full revolution."""
+
+    kind: str = field(default="turn", init=False)
+    name: str = ""
+    line: int = field(default=0, compare=False)  # source line (metadata)
+    turn_rad: float
+    yaw_rate_rad_s: float = math.radians(L.DEFAULT_TURN_RATE_DEG_S)
+
+    def __post_init__(self) -> None:
+        _positive(self, "yaw_rate_rad_s")
+        if not (math.isfinite(self.turn_rad) and 0.0 < abs(self.turn_rad) <= 2.0 * math.pi + 1e-12):
+            raise ConfigError("turn_rad must be non-zero and within +-2 pi", where="TurnSegment")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class WaypointsSegment:
     """Fly through ``points`` in order, coming to rest (and dwelling ``dwell_s``) at each."""
 
@@ -334,13 +372,26 @@ Segment = (
     TakeoffSegment
     | HoverSegment
     | GotoSegment
+    | StepSegment
+    | TurnSegment
     | WaypointsSegment
     | LineSegment
     | CircleSegment
     | FigureEightSegment
     | LandSegment
 )
-SEGMENT_KINDS = ("takeoff", "hover", "goto", "waypoints", "line", "circle", "figure_eight", "land")
+SEGMENT_KINDS = (
+    "takeoff",
+    "hover",
+    "goto",
+    "step",
+    "turn",
+    "waypoints",
+    "line",
+    "circle",
+    "figure_eight",
+    "land",
+)
 
 
 def segment_label(index: int, seg: Segment) -> str:

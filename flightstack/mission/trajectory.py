@@ -18,7 +18,11 @@ reference from a mission's segments:
   acceleration (C2); where a segment starts elsewhere (a circle's entry point, a line's
   start) an approach leg is inserted; headings turn with minimum-jerk profiles;
 - blends planned in flight (hold, resume, land now; see ``runner.py``) are quintic
-  polynomials matching position, velocity and acceleration at both ends.
+  polynomials matching position, velocity and acceleration at both ends;
+- two deliberate exceptions: a ``step`` segment's position jumps at its start (a step
+  response: the reference is the target from the first tick, velocity and acceleration zero),
+  and a ``turn`` turns the heading by a relative angle, taken as given (a full turn is 2 pi,
+  not zero) at a cruise yaw rate with smoothstep ramps.
 
 Positions are take-off relative inside a spec; ``build_trajectory`` adds the take-off point.
 ``z`` is NED (negative up). Pure code: plain floats on the per-tick path.
@@ -40,7 +44,9 @@ from flightstack.mission.spec import (
     LandSegment,
     LineSegment,
     Segment,
+    StepSegment,
     TakeoffSegment,
+    TurnSegment,
     WaypointsSegment,
     segment_label,
 )
@@ -196,6 +202,24 @@ class YawMove:
             return self.end_rad, 0.0
         u = t_s / T
         return wrap_pi(self.yaw0 + self.delta * _h(u)), self.delta / T * _dh(u)
+
+
+class YawTurn(YawMove):
+    """Relative heading change by exactly ``delta_rad`` (not wrapped: ``2 pi`` is a full
+    revolution) cruising at ``rate_rad_s`` with smoothstep ramps at the yaw acceleration limit."""
+
+    __slots__ = ("_prof",)
+
+    def __init__(self, yaw0_rad: float, delta_rad: float, rate_rad_s: float) -> None:
+        self.yaw0 = yaw0_rad
+        self.delta = delta_rad
+        self._prof = SCurve(abs(delta_rad), rate_rad_s, L.MAX_YAW_ACCEL_RAD_S2)
+        self.duration_s = self._prof.duration_s
+
+    def at(self, t_s: float) -> tuple[float, float]:
+        s, sd, _ = self._prof.at(t_s)
+        sign = 1.0 if self.delta >= 0.0 else -1.0
+        return wrap_pi(self.yaw0 + sign * s), sign * sd
 
 
 # ============================================================================ pieces
@@ -607,6 +631,22 @@ def build_trajectory(
                 else MinJerk(d, float(seg.duration_s or 0.0))
             )
             move(target, prof, seg.yaw_rad, i, label, "mission", "main", prof.duration_s)
+        elif isinstance(seg, StepSegment):
+            target = (
+                ox + seg.x_m if seg.x_m is not None else pos[0],
+                oy + seg.y_m if seg.y_m is not None else pos[1],
+                seg.z_m if seg.z_m is not None else pos[2],
+            )
+            # the reference is at the target from the first instant: a step, held hold_s
+            add(MovePiece(target, target, None, YawMove(yaw, None), seg.hold_s), i, label, "mission", "main")
+        elif isinstance(seg, TurnSegment):
+            add(
+                MovePiece(pos, pos, None, YawTurn(yaw, seg.turn_rad, seg.yaw_rate_rad_s)),
+                i,
+                label,
+                "mission",
+                "main",
+            )
         elif isinstance(seg, WaypointsSegment):
             for k, pt in enumerate(seg.points):
                 target = (ox + pt.x_m, oy + pt.y_m, pt.z_m if pt.z_m is not None else pos[2])
