@@ -49,7 +49,8 @@ origin, ground at z = 0), so height is ``-z_true_m``:
 - ``max_altitude_true_m``: max ``-z_true_m`` over every row (``max_altitude_m``: the estimate);
 - ``touchdown_speed_true_m_s``: the largest downward ``vz_true_m_s`` on the row just before a
   ground contact (height <= CONTACT_HEIGHT_M after having been above AIRBORNE_HEIGHT_M; the
-  simulated gear zeroes the velocity on contact, so the contact row itself reads 0);
+  simulated gear zeroes the velocity on contact, so the contact row itself reads 0; unknown when
+  that row is more than TOUCHDOWN_MAX_GAP_S older: rows were dropped);
 - ``time_airborne_true_s``: the time from each row whose height is above AIRBORNE_HEIGHT_M to
   the next row;
 - ``max_divergence_m``: max 3-D ``|estimate - truth|`` over the rows in a flight mode.
@@ -105,6 +106,7 @@ ATTITUDE_AXES = ("roll", "pitch", "yaw")
 # Whole-flight thresholds (module docstring; docs/log-format.md "Whole flight").
 AIRBORNE_HEIGHT_M = 0.05  # truth height above which the vehicle is in the air (a few cm over gear bounce)
 CONTACT_HEIGHT_M = 0.02  # at or below this height after being airborne: ground contact (sim ground: z = 0)
+TOUCHDOWN_MAX_GAP_S = 0.1  # the row before a contact must be this recent to give its speed (10 rows)
 SONAR_RISE_M = 0.10  # without truth: airborne if the sonar rose this far above its lowest reading
 HARD_LANDING_M_S = 1.0  # issue 14: a touchdown above 1 m/s is a hard landing
 ESTIMATE_DIVERGENCE_M = 0.5  # issue 14: estimate vs truth beyond 0.5 m (3-D)
@@ -925,8 +927,11 @@ class _WholeFlight:
         td = np.flatnonzero((s == -1) & (before == 1))
         if td.size:
             vz_before = np.concatenate(([self.prev_vz], vzt[:-1]))
+            t_before = np.concatenate(([math.nan if self.prev_t is None else self.prev_t], t[:-1]))
+            # rows missing before the contact (dropped by the writer): its speed is unknown
+            gap = ~(t[td] - t_before[td] <= TOUCHDOWN_MAX_GAP_S)
             self.touchdowns += int(td.size)
-            self.touchdown.add(np.maximum(vz_before[td], 0.0), t[td])
+            self.touchdown.add(np.where(gap, math.nan, np.maximum(vz_before[td], 0.0)), t[td])
         if n:
             self.prev_t = float(t[-1])
             self.prev_air = bool(air[-1])
