@@ -64,6 +64,7 @@ descending latches a touchdown until a real climb, a valid sonar reading or the 
 from __future__ import annotations
 
 import math
+from collections import deque
 
 from flightstack.core.types import FlowSample, ImuSample, RangeSample, StateEstimate
 from flightstack.estimation.params import EstimatorParams
@@ -76,6 +77,21 @@ REASON_FLOW_LOW_QUALITY = "flow_low_quality"
 REASON_RANGE_LOST = "range_lost"
 REASON_NO_HEIGHT = "no_height"
 REASON_DEAD_ZONE_TIMEOUT = "dead_zone_timeout"
+# ... and "integrity_<name>" once an integrity monitor has failed (StateEstimate.integrity = name)
+REASON_INTEGRITY_PREFIX = "integrity_"
+
+# Integrity monitors (StateEstimate.integrity), in the order they are checked (docs/estimation.md):
+# innovation: windowed normalised innovation of the sonar (both modes) and flow (fused);
+# flow_vs_imu: flow velocity vs the IMU-propagated velocity; sonar_vs_thrust: sonar height vs a
+# tracker driven by the commanded-thrust model; variance_growth: 1-sigma confidences beyond limits;
+# kinematics: the estimate's velocity vs the IMU, its acceleration vs what thrust and tilt
+# produce, its speed vs what the vehicle can fly; lockout: resets that do not hold.
+INTEGRITY_REASONS = (
+    "innovation", "flow_vs_imu", "sonar_vs_thrust", "variance_growth", "kinematics", "lockout",
+)
+# Event names (take_events)
+EVENT_RESET = "estimator_reset"
+EVENT_INTEGRITY = "estimator_integrity"
 
 # Paper-mode confidence model: how fast the position is assumed to become unknown while flow is
 # missing, and the grace before that starts (one nominal 10 Hz flow period).
@@ -101,6 +117,19 @@ _PAPER_VZ_MAX_GAP_S = 0.5
 # Covariance held while the vehicle sits on the ground (z and velocity known to be zero).
 _GROUND_VAR = 1e-6
 _GROUND_BIAS_VAR_M2_S4 = 0.05**2
+# Integrity: low-pass of the flow-minus-IMU velocity residual (20 flow samples) and of the
+# kinematics monitor's acceleration comparison (long enough to average 100 Hz flow noise).
+_FLOW_RES_TAU_S = 0.2
+_KIN_ACC_TAU_S = 0.5
+# Vertical kinematics check suspended this long after leaving the sonar dead zone.
+_DZ_EXIT_GRACE_S = 1.0
+# Variance monitor decimation (IMU samples per check).
+_VAR_CHECK_EVERY = 10
+# Height reset (fusion timeout): velocity variance added, (0.1 m/s)^2 (more lets the next
+# readings of a jumping sonar through the gate), and at least this many
+# consecutive rejected readings, whose median innovation becomes the offset.
+_RESET_VEL_VAR = 0.1**2
+_RESET_MIN_READINGS = 3
 
 _isfinite = math.isfinite
 _sin = math.sin
@@ -257,7 +286,6 @@ class Estimator:
         self._t_range_ok: float | None = None
         self._range_m = math.nan
         self._range_consec_out = 0
-        self._range_out_h = 0.0
 
         # ---- state
         self._x = self._y = self._z = 0.0  # paper mode position; fused mode uses the KF lists
@@ -288,6 +316,34 @@ class Estimator:
         self._thrust_scale = 1.0
         self._t_thrust: float | None = None
 
+        # ---- integrity (docs/estimation.md)
+        self._integrity = ""
+        self._events: list[tuple[float, str, str]] = []
+        self._reset_times: deque[float] = deque()
+        self._nis_range: deque[float] = deque(maxlen=p.integrity_nis_window)
+        # 4x: nine gated samples before a flow reset must not trip it on their own
+        self._nis_flow: deque[float] = deque(maxlen=4 * p.integrity_nis_window)
+        self._t_range_fused: float | None = None  # last sonar reading fused (or take-off)
+        self._range_rej: list[tuple[float, float]] = []  # consecutive rejected (t, innovation)
+        self._range_out_nu = 0.0
+        self._kin_v = [0.0, 0.0, 0.0]  # IMU-propagated velocity pulled to the estimate
+        self._kin_vlp = [0.0, 0.0]  # low-passed estimated horizontal velocity
+        self._kin_alp = [0.0, 0.0]  # low-passed thrust-and-tilt horizontal acceleration
+        self._kin_acc_ok = False
+        self._flow_v = [0.0, 0.0]  # IMU-propagated horizontal velocity pulled to flow
+        self._flow_r = [0.0, 0.0]  # low-passed flow-minus-IMU residual
+        self._t_flow_mon: float | None = None
+        self._flow_meas: tuple[float, float] | None = None
+        self._st_ok = False  # sonar_vs_thrust tracker initialised
+        self._st_z = self._st_v = self._st_b = 0.0
+        self._st_dab = 0.0  # low-passed IMU minus thrust-model vertical acceleration (tracker start)
+        self._t_st: float | None = None
+        self._st_res: deque[float] = deque(maxlen=3)
+        self._var_k = 0
+        self._t_dz_exit = -math.inf
+        # largest value / limit each monitor reached this flight (1 = its trip), for the margins
+        self._peak: dict[str, float] = dict.fromkeys(INTEGRITY_REASONS, 0.0)
+
         # ---- counters
         self._n: dict[str, int] = dict.fromkeys(
             (
@@ -298,6 +354,7 @@ class Estimator:
                 "flow_below_min_height", "flow_innovation_rejected", "flow_resets",
                 "range_out_of_range", "range_outliers", "range_resets", "range_dead_zone",
                 "imu_dt_clamped", "history_underrun", "dead_zone_entries", "xy_resets", "thrust_rejected",
+                "range_timeout_resets", "integrity_trips",
             ),
             0,
         )
@@ -339,38 +396,48 @@ class Estimator:
                 dt = self.params.imu_dt_max_s
                 n["imu_dt_clamped"] += 1
 
-        if self._fused:
-            sr, cr = _sin(roll), _cos(roll)
-            sp, cp = _sin(pitch), _cos(pitch)
-            sy, cy = _sin(yaw), _cos(yaw)
-            an = cp * cy * fx + (sr * sp * cy - cr * sy) * fy + (cr * sp * cy + sr * sy) * fz
-            ae = cp * sy * fx + (sr * sp * sy + cr * cy) * fy + (cr * sp * sy - sr * cy) * fz
-            ad = -sp * fx + sr * cp * fy + cr * cp * fz + self.params.g_m_s2
-            prev = self._an_prev
-            self._an_prev = (an, ae, ad)
-            if dt > 0.0:
-                if prev is not None:
-                    # trapezoid: the step's mean acceleration, not the end point's
-                    an_u, ae_u, ad_u = 0.5 * (an + prev[0]), 0.5 * (ae + prev[1]), 0.5 * (ad + prev[2])
-                else:
-                    an_u, ae_u, ad_u = an, ae, ad
-                if self._on_ground:
-                    self._ground_step(an_u, ae_u, ad_u, dt)
-                else:
-                    qa, qb = self._qa, self._qb
-                    kz = self._kz
-                    _kf_predict(self._kx, an_u, dt, qa, qb)
-                    _kf_predict(self._ky, ae_u, dt, qa, qb)
-                    _kf_predict(kz, ad_u, dt, qa, qb)
+        # NED acceleration from the specific force (both modes: fused predicts with it; paper's
+        # shadow height filter gates the sonar with it and the integrity monitors compare with it)
+        sr, cr = _sin(roll), _cos(roll)
+        sp, cp = _sin(pitch), _cos(pitch)
+        sy, cy = _sin(yaw), _cos(yaw)
+        r13 = cr * sp * cy + sr * sy
+        r23 = cr * sp * sy - sr * cy
+        r33 = cr * cp
+        an = cp * cy * fx + (sr * sp * cy - cr * sy) * fy + r13 * fz
+        ae = cp * sy * fx + (sr * sp * sy + cr * cy) * fy + r23 * fz
+        ad = -sp * fx + sr * cp * fy + r33 * fz + self.params.g_m_s2
+        prev = self._an_prev
+        self._an_prev = (an, ae, ad)
+        kx, ky, kz = self._kx, self._ky, self._kz
+        if dt > 0.0:
+            if prev is not None:
+                # trapezoid: the step's mean acceleration, not the end point's
+                an_u, ae_u, ad_u = 0.5 * (an + prev[0]), 0.5 * (ae + prev[1]), 0.5 * (ad + prev[2])
+            else:
+                an_u, ae_u, ad_u = an, ae, ad
+            if self._on_ground:
+                self._ground_step(an_u, ae_u, ad_u, dt)
+            else:
+                qa, qb = self._qa, self._qb
+                _kf_predict(kz, ad_u, dt, qa, qb)
+                if self._fused:
+                    _kf_predict(kx, an_u, dt, qa, qb)
+                    _kf_predict(ky, ae_u, dt, qa, qb)
                     if self._floor_contact or kz[0] > 0.0:
                         kz[0], kz[1] = self._floor(kz[0], kz[1], ad_u - kz[2], dt)
-            kx, ky, kz = self._kx, self._ky, self._kz
-            self._push(t, roll, pitch, yaw, kx[1] - self._cvx, ky[1] - self._cvy, kz[1] - self._cvz,
-                       kz[0] - self._cz)
-        else:
-            if dt > 0.0 and not self._on_ground and self._dz_active:
-                self._paper_dead_zone_step(dt, roll, pitch)
-            self._push(t, roll, pitch, yaw, 0.0, 0.0, 0.0, 0.0)
+                else:
+                    # paper: the vertical filter is a shadow used only to gate the sonar
+                    if kz[0] > 0.0:
+                        kz[0] = 0.0
+                        if kz[1] > 0.0:
+                            kz[1] = 0.0
+                    if self._dz_active:
+                        self._paper_dead_zone_step(dt, roll, pitch)
+                if not self._integrity and self._height_known:
+                    self._monitor_imu(t, dt, an_u - kx[2], ae_u - ky[2], ad_u - kz[2], r13, r23, r33)
+        self._push(t, roll, pitch, yaw, kx[1] - self._cvx, ky[1] - self._cvy, kz[1] - self._cvz,
+                   kz[0] - self._cz)
 
     def on_flow(self, s: FlowSample) -> None:
         """Take one PX4FLOW sample (OPTICAL_FLOW_RAD conventions, see module docstring).
@@ -479,12 +546,16 @@ class Estimator:
             p.flow_noise_ref_interval_s * inv_dt
         )
         sig_v = sig_rate * d
+        self._flow_meas = None
         if self._fused:
             t_ok = self._t_flow_ok
             recovering = t_ok is None or t - t_ok > p.flow_timeout_s
-            ok = self._fused_flow(e_mid, cr, sr, cp, sp, y_m, vbx, vby, sig_v, h, recovering)
+            ok = self._fused_flow(t, e_mid, cr, sr, cp, sp, y_m, vbx, vby, sig_v, h, recovering)
         else:
             ok = self._paper_flow(y_m, vbx, vby, dt, sig_v)
+        fm = self._flow_meas
+        if fm is not None and not self._integrity:
+            self._monitor_flow(t, dt, fm[0], fm[1])
         if ok:
             n["flow_accepted"] += 1
             self._t_flow_ok = t
@@ -529,6 +600,8 @@ class Estimator:
             if self._height_known and self._height() < self._dz_top_m:
                 # the expected reading in the dead zone (take-off, landing): bridged, not a fault
                 n["range_dead_zone"] += 1
+                self._st_ok = False
+                self._range_rej.clear()
                 if not self._dz_active:
                     self._dz_active = True
                     self._t_dz_start = t
@@ -557,8 +630,15 @@ class Estimator:
             n["rejected_tilt"] += 1
             return
         h = r * r33
-        ok = self._fused_range(t, e, h, r33) if self._fused else self._paper_range(t, h)
+        if not self._integrity:
+            self._monitor_sonar(t, h)
+        res = self._range_fuse(t, e, h, r33)
+        if res and not self._fused:
+            self._paper_range(t, h, res == 2)
+        ok = res > 0
         if ok:
+            if self._dz_active:
+                self._t_dz_exit = t
             n["range_accepted"] += 1
             self._t_range_ok = t
             self._dz_active = False
@@ -566,7 +646,7 @@ class Estimator:
             self._height_known = True
 
     def on_thrust(self, t_s: float, thrust_n: float, mass_kg: float) -> None:
-        """Commanded collective thrust, for the ``paper`` mode's dead-zone vertical model.
+        """Commanded collective thrust: paper's dead-zone vertical model and the integrity monitors.
 
         Parameters
         ----------
@@ -586,9 +666,9 @@ class Estimator:
         self._t_thrust = t_s
         p = self.params
         if (
-            self._fused or t_prev is None or self._on_ground or self._dz_active or thrust_n <= 0.0
+            t_prev is None or self._on_ground or self._dz_active or thrust_n <= 0.0
             or self._t_range_ok is None or t_s - self._t_range_ok > p.range_timeout_s
-            or abs(self._vz) > _THRUST_SCALE_MAX_VZ_M_S
+            or abs(self._kz[1] if self._fused else self._vz) > _THRUST_SCALE_MAX_VZ_M_S
         ):
             return
         dt = t_s - t_prev
@@ -617,6 +697,8 @@ class Estimator:
                 self._set_ground_state()
             self._on_ground = True
             self._dz_active = False
+            self._integrity = ""  # a new flight starts with a clean slate (events stay)
+            self._reset_times.clear()
         else:
             if self._on_ground:
                 self._dz_active = True
@@ -626,6 +708,7 @@ class Estimator:
                 self._height_known = True
                 self._h_last = 0.0
                 self._t_h_last = t_s
+                self._monitors_reset(t_s)
             self._on_ground = False
         self._floor_contact = False
         self._t_flow_ok = t_s
@@ -666,6 +749,9 @@ class Estimator:
         p = self.params
         t_imu = self._t_imu
         healthy, reason = self._health(t_s)
+        integrity = self._integrity
+        if integrity:
+            healthy, reason = False, REASON_INTEGRITY_PREFIX + integrity
         if self._fused:
             kx, ky, kz = self._kx, self._ky, self._kz
             x, y, z = kx[0], ky[0], kz[0]
@@ -704,7 +790,28 @@ class Estimator:
             vel_std_m_s=vel_std,
             flow_quality=self._flow_quality,
             range_m=self._range_m,
+            integrity=integrity,
         )
+
+    def take_events(self) -> list[tuple[float, str, str]]:
+        """Events since the last call, oldest first, and clear them: ``(t_s, name, detail)``.
+
+        ``name`` is ``"estimator_reset"`` (detail: which state, why, by how much) or
+        ``"estimator_integrity"`` (detail: ``"<monitor>: <numbers>"``, monitor in
+        :data:`INTEGRITY_REASONS`). ``t_s`` is the flight-clock time of the sample that caused it.
+        """
+        ev = self._events
+        self._events = []
+        return ev
+
+    def integrity_peaks(self) -> dict[str, float]:
+        """Per monitor, the largest value / limit reached since the last take-off (1.0 trips)."""
+        return dict(self._peak)
+
+    @property
+    def integrity(self) -> str:
+        """The failed integrity monitor's name, or "" (see :data:`INTEGRITY_REASONS`)."""
+        return self._integrity
 
     def stats(self) -> dict[str, int]:
         """Counters since construction (a fresh dict).
@@ -719,7 +826,8 @@ class Estimator:
         ``range_dead_zone`` (below-minimum readings while bridging), ``range_outliers`` and
         ``range_resets`` (gate, consistent-outlier re-initialisations); ``dead_zone_entries``,
         ``imu_dt_clamped``, ``history_underrun`` (a measurement older than the kept history),
-        ``xy_resets``, ``thrust_rejected``.
+        ``xy_resets``, ``thrust_rejected``; ``range_timeout_resets`` (height reset by the sonar
+        fusion timeout), ``integrity_trips``.
         """
         return dict(self._n)
 
@@ -879,10 +987,225 @@ class Estimator:
             return False, REASON_FLOW_LOW_QUALITY if self._flow_reject_quality else REASON_FLOW_LOST
         return True, ""
 
+    # ------------------------------------------------------------------ internals: integrity
+
+    def _trip(self, t: float, name: str, detail: str) -> None:
+        """Latch the first failed monitor (until the vehicle is on the ground) and record it."""
+        if self._integrity:
+            return
+        self._integrity = name
+        self._n["integrity_trips"] += 1
+        self._events.append((t, EVENT_INTEGRITY, f"{name}: {detail}"))
+
+    def _note_reset(self, t: float, what: str, detail: str) -> None:
+        """Record a reset; too many within the window is the lockout monitor."""
+        p = self.params
+        self._events.append((t, EVENT_RESET, f"{what}: {detail}"))
+        rs = self._reset_times
+        rs.append(t)
+        while rs and t - rs[0] > p.integrity_reset_window_s:
+            rs.popleft()
+        self._peak_at("lockout", len(rs) / p.integrity_max_resets)
+        if len(rs) >= p.integrity_max_resets:
+            self._trip(t, "lockout", f"{len(rs)} resets in {p.integrity_reset_window_s:.0f} s (last: {what})")
+
+    def _peak_at(self, name: str, ratio: float) -> None:
+        if ratio > self._peak[name]:
+            self._peak[name] = ratio
+
+    def _monitors_reset(self, t: float) -> None:
+        """Take-off: the monitors start from rest, at the take-off time."""
+        self._nis_range.clear()
+        self._nis_flow.clear()
+        self._t_range_fused = t
+        self._range_rej.clear()
+        self._kin_v = [0.0, 0.0, 0.0]
+        self._kin_acc_ok = False
+        self._flow_v = [0.0, 0.0]
+        self._flow_r = [0.0, 0.0]
+        self._t_flow_mon = None
+        self._st_ok = False
+        self._st_res.clear()
+        self._peak = dict.fromkeys(INTEGRITY_REASONS, 0.0)
+
+    def _nis_add(self, t: float, win: deque[float], q: float, sensor: str) -> None:
+        """innovation: the window's mean without its largest entry must stay below the limit."""
+        p = self.params
+        cap = p.integrity_nis_cap
+        win.append(q if q < cap else cap)
+        if len(win) == win.maxlen:
+            mean = (sum(win) - max(win)) / (len(win) - 1)
+            self._peak_at("innovation", mean / p.integrity_nis_max)
+            if mean > p.integrity_nis_max:
+                self._trip(t, "innovation", f"{sensor} mean normalised innovation {mean:.1f} over "
+                           f"{len(win)} samples (limit {p.integrity_nis_max:g})")
+
+    def _est_vel(self) -> tuple[float, float, float]:
+        if self._fused:
+            return self._kx[1], self._ky[1], self._kz[1]
+        return self._vx, self._vy, self._vz
+
+    def _thrust_fresh(self, t: float) -> bool:
+        tt = self._t_thrust
+        return tt is not None and self._mass_kg > 0.0 and t - tt <= self.params.integrity_thrust_stale_s
+
+    def _monitor_imu(self, t: float, dt: float, a_n: float, a_e: float, a_d: float,
+                     r13: float, r23: float, r33: float) -> None:
+        """Per IMU step in the air: kinematics, the IMU side of flow_vs_imu and sonar_vs_thrust,
+        and (decimated) variance_growth. ``a_*`` is the bias-corrected NED acceleration."""
+        p = self.params
+        vx, vy, vz = self._est_vel()
+        # in the dead zone and for a while after it (paper's open-loop thrust model and the lag of
+        # its sonar derivative catching up) the vertical velocity is not compared
+        in_dz = (self._dz_active and self._height() < self._dz_top_m) or (
+            t - self._t_dz_exit < _DZ_EXIT_GRACE_S
+        )
+        # kinematics (1): the estimate's velocity against the IMU-propagated one
+        kv = self._kin_v
+        c = dt / p.integrity_kin_tau_s
+        kv[0] += a_n * dt + c * (vx - kv[0])
+        kv[1] += a_e * dt + c * (vy - kv[1])
+        if in_dz:
+            kv[2] = vz  # paper's dead-zone thrust model is open loop by design
+        else:
+            kv[2] += a_d * dt + c * (vz - kv[2])
+        dvx, dvy, dvz = vx - kv[0], vy - kv[1], vz - kv[2]
+        lim = p.integrity_kin_vel_m_s
+        self._peak_at("kinematics", _sqrt(max(dvx * dvx + dvy * dvy, dvz * dvz)) / lim)
+        if dvx * dvx + dvy * dvy > lim * lim or dvz * dvz > lim * lim:
+            self._trip(t, "kinematics", f"estimated velocity ({vx:+.2f}, {vy:+.2f}, {vz:+.2f}) m/s left the "
+                       f"IMU's by ({dvx:+.2f}, {dvy:+.2f}, {dvz:+.2f}) m/s (limit {lim:g})")
+            return
+        vmax = p.integrity_kin_max_speed_m_s
+        if vx * vx + vy * vy > vmax * vmax or abs(vz) > p.integrity_kin_max_vz_m_s:
+            self._trip(t, "kinematics", f"estimated velocity ({vx:+.2f}, {vy:+.2f}, {vz:+.2f}) m/s beyond "
+                       f"{vmax:g} m/s horizontal / {p.integrity_kin_max_vz_m_s:g} m/s vertical")
+            return
+        # flow_vs_imu, IMU side
+        fv = self._flow_v
+        fv[0] += a_n * dt
+        fv[1] += a_e * dt
+        if self._thrust_fresh(t):
+            f = self._thrust_n * self._thrust_scale / self._mass_kg
+            # kinematics (2): horizontal acceleration against thrust at the measured tilt
+            vl, al = self._kin_vlp, self._kin_alp
+            if not self._kin_acc_ok:
+                vl[0], vl[1] = vx, vy
+                al[0] = al[1] = 0.0
+                self._kin_acc_ok = True
+            else:
+                c2 = dt / _KIN_ACC_TAU_S
+                vl[0] += c2 * (vx - vl[0])
+                vl[1] += c2 * (vy - vl[1])
+                al[0] += c2 * (-f * r13 - al[0])
+                al[1] += c2 * (-f * r23 - al[1])
+                ex = (vx - vl[0]) / _KIN_ACC_TAU_S - al[0]
+                ey = (vy - vl[1]) / _KIN_ACC_TAU_S - al[1]
+                alim = p.integrity_kin_acc_m_s2
+                self._peak_at("kinematics", _sqrt(ex * ex + ey * ey) / alim)
+                if ex * ex + ey * ey > alim * alim:
+                    self._trip(t, "kinematics", f"estimated acceleration differs by ({ex:+.1f}, {ey:+.1f}) "
+                               f"m/s^2 from what thrust and tilt produce (limit {alim:g})")
+                    return
+            # sonar_vs_thrust, thrust side
+            a_thr_d = p.g_m_s2 - f * r33
+            self._st_dab += (dt / _KIN_ACC_TAU_S) * (a_d - a_thr_d - self._st_dab)
+            if self._st_ok:
+                self._st_v += (a_thr_d + self._st_b) * dt
+                self._st_z += self._st_v * dt
+        else:
+            self._kin_acc_ok = False
+            self._st_ok = False
+        # variance_growth
+        self._var_k += 1
+        if self._var_k >= _VAR_CHECK_EVERY:
+            self._var_k = 0
+            if self._fused:
+                kx, ky, kz = self._kx, self._ky, self._kz
+                sxy = _sqrt(max(kx[3], ky[3], 0.0))
+                svxy = _sqrt(max(kx[6], ky[6], 0.0))
+                sz = _sqrt(max(kz[3], 0.0))
+            else:
+                (sx, sy, sz), (svx, svy, _) = self._paper_std(t)
+                sxy, svxy = max(sx, sy), max(svx, svy)
+            self._peak_at("variance_growth", max(
+                sxy / p.integrity_max_pos_std_m, svxy / p.integrity_max_vel_std_m_s,
+                0.0 if in_dz else sz / p.integrity_max_z_std_m,
+            ))
+            if sxy > p.integrity_max_pos_std_m:
+                self._trip(t, "variance_growth", f"horizontal position 1-sigma {sxy:.2f} m "
+                           f"(limit {p.integrity_max_pos_std_m:g})")
+            elif svxy > p.integrity_max_vel_std_m_s:
+                self._trip(t, "variance_growth", f"horizontal velocity 1-sigma {svxy:.2f} m/s "
+                           f"(limit {p.integrity_max_vel_std_m_s:g})")
+            elif not in_dz and sz > p.integrity_max_z_std_m:
+                self._trip(t, "variance_growth",
+                           f"height 1-sigma {sz:.2f} m (limit {p.integrity_max_z_std_m:g})")
+
+    def _monitor_flow(self, t: float, dt: float, vm_n: float, vm_e: float) -> None:
+        """flow_vs_imu: a flow velocity (NED) against the IMU-propagated one."""
+        p = self.params
+        fv, fr = self._flow_v, self._flow_r
+        t_prev = self._t_flow_mon
+        self._t_flow_mon = t
+        if t_prev is None or t - t_prev > p.flow_timeout_s:
+            # (re)start after a gap: nothing to compare yet
+            fv[0], fv[1] = vm_n, vm_e
+            fr[0] = fr[1] = 0.0
+            return
+        rx, ry = vm_n - fv[0], vm_e - fv[1]
+        c = dt / p.integrity_flow_tau_s
+        if c > 1.0:
+            c = 1.0
+        fv[0] += c * rx
+        fv[1] += c * ry
+        cl = dt / _FLOW_RES_TAU_S
+        if cl > 1.0:
+            cl = 1.0
+        fr[0] += cl * (rx - fr[0])
+        fr[1] += cl * (ry - fr[1])
+        lim = p.integrity_flow_vel_m_s
+        self._peak_at("flow_vs_imu", _sqrt(fr[0] * fr[0] + fr[1] * fr[1]) / lim)
+        if fr[0] * fr[0] + fr[1] * fr[1] > lim * lim:
+            self._trip(t, "flow_vs_imu", f"flow velocity ({vm_n:+.2f}, {vm_e:+.2f}) m/s differs by "
+                       f"({fr[0]:+.2f}, {fr[1]:+.2f}) m/s from the IMU's (limit {lim:g})")
+
+    def _monitor_sonar(self, t: float, h: float) -> None:
+        """sonar_vs_thrust: a valid sonar height against the thrust-model tracker."""
+        p = self.params
+        t_prev = self._t_st
+        self._t_st = t
+        if not self._thrust_fresh(t) or self._on_ground:
+            self._st_ok = False
+            return
+        if not self._st_ok or t_prev is None or t - t_prev > p.range_timeout_s:
+            self._st_z = -h
+            self._st_v = self._kz[1]  # the IMU-and-sonar vertical velocity (paper: its shadow filter)
+            self._st_b = self._st_dab  # the offset the IMU sees now, so the start is no step
+            self._st_res.clear()
+            self._st_ok = True
+            return
+        res = self._st_res
+        res.append(-h - self._st_z)
+        med = sorted(res)[len(res) // 2]  # robust to one spike
+        span = t - t_prev
+        # third-order tracker, triple pole at w: the acceleration-offset state absorbs a steady
+        # thrust-model error (mass, battery, the learnt scale not yet settled), so the residual
+        # shows only what changes faster than about 2 / w
+        w = p.integrity_sonar_bw_rad_s
+        self._st_z += 3.0 * w * span * med
+        self._st_v += 3.0 * w * w * span * med
+        self._st_b += w * w * w * span * med
+        if len(res) == res.maxlen:
+            self._peak_at("sonar_vs_thrust", abs(med) / p.integrity_sonar_m)
+        if len(res) == res.maxlen and abs(med) > p.integrity_sonar_m:
+            self._trip(t, "sonar_vs_thrust", f"sonar height {h:.2f} m is {-med:+.2f} m from what the "
+                       f"commanded thrust predicts (limit {p.integrity_sonar_m:g})")
+
     # ------------------------------------------------------------------ internals: fused
 
-    def _fused_flow(self, e: tuple[float, ...], cr: float, sr: float, cp: float, sp: float, yaw: float,
-                    vbx: float, vby: float, sig_v: float, h: float, recovering: bool) -> bool:
+    def _fused_flow(self, t: float, e: tuple[float, ...], cr: float, sr: float, cp: float, sp: float,
+                    yaw: float, vbx: float, vby: float, sig_v: float, h: float, recovering: bool) -> bool:
         kx, ky = self._kx, self._ky
         if recovering:
             # Flow is back after a gap: the dead-reckoned position has become strongly correlated
@@ -911,8 +1234,11 @@ class Estimator:
         r_meas = sig_v * sig_v + (vbx * vbx + vby * vby) * var_h / (h * h)
         nux = vxm - vxh
         nuy = vym - vyh
+        self._flow_meas = (vxm, vym)
         sx = kx[6] + r_meas
         sy_ = ky[6] + r_meas
+        if not recovering and not self._integrity:
+            self._nis_add(t, self._nis_flow, 0.5 * (nux * nux / sx + nuy * nuy / sy_), "flow")
         g2 = self._flow_gate2
         if nux * nux > g2 * sx or nuy * nuy > g2 * sy_:
             self._n["flow_innovation_rejected"] += 1
@@ -928,6 +1254,15 @@ class Estimator:
                 k[4] = k[7] = 0.0
             self._cvx += nux
             self._cvy += nuy
+            self._nis_flow.clear()
+            kv = self._kin_v
+            kv[0] += nux
+            kv[1] += nuy
+            self._note_reset(
+                t, "velocity",
+                f"to flow after {self.params.flow_reset_count} gated samples: "
+                f"dv ({nux:+.2f}, {nuy:+.2f}) m/s",
+            )
             return True
         self._flow_consec_gated = 0
         _, dvx = _kf_update_v(kx, nux, sx)
@@ -936,7 +1271,13 @@ class Estimator:
         self._cvy += dvy
         return True
 
-    def _fused_range(self, t: float, e: tuple[float, ...], h: float, r33: float) -> bool:
+    def _range_fuse(self, t: float, e: tuple[float, ...], h: float, r33: float) -> int:
+        """Gate and fuse one valid sonar height into the vertical filter (both modes).
+
+        In ``fused`` mode that filter is the estimate; in ``paper`` mode it is a shadow that
+        only decides which readings the paper pipeline takes. Returns 0 (rejected), 1 (fused)
+        or 2 (the height was reset to the readings: consistent outliers or a fusion timeout).
+        """
         p = self.params
         kz = self._kz
         zh = e[9] + self._cz
@@ -952,32 +1293,80 @@ class Estimator:
             gate2 = max(gate2, p.dead_zone_exit_gate_m * p.dead_zone_exit_gate_m)
             if h <= p.range_min_m + p.dead_zone_exit_gate_m and nu * nu > gate2:
                 gate2 = nu * nu
+        nis = nu * nu / s
         if nu * nu > gate2:
-            if not self._range_outlier(t, h, _sqrt(gate2)):
-                return False
-            # consistent outliers: a real step (or a lost filter), re-initialise the height
-            kz[0] += nu
-            self._cz += nu
-            kz[3] = r_meas
-            kz[4] = kz[5] = 0.0
-            return True
+            rej = self._range_rej
+            rej.append((t, nu))
+            if len(rej) > _RESET_MIN_READINGS:
+                del rej[0]
+            why = ""
+            if self._range_outlier(nu, _sqrt(gate2)):
+                why = f"{p.range_reset_count} consistent outliers"
+            elif (
+                len(rej) >= _RESET_MIN_READINGS and self._t_range_fused is not None
+                and t - self._t_range_fused > p.range_fusion_timeout_s
+            ):
+                # EKF2-style fusion timeout: the gate has locked the sensor out; take it back
+                self._n["range_timeout_resets"] += 1
+                self._range_consec_out = 0
+                why = f"no reading fused for {t - self._t_range_fused:.2f} s"
+            if not why:
+                if not self._dz_active and not self._integrity:
+                    self._nis_add(t, self._nis_range, nis, "sonar")
+                return 0
+            self._reset_height(t, r_meas, why)  # (clears the window: the step is not an innovation)
+            return 2
+        if not self._dz_active and not self._integrity:
+            self._nis_add(t, self._nis_range, nis, "sonar")
         self._range_consec_out = 0
+        self._range_rej.clear()
+        self._t_range_fused = t
         dp, dv = _kf_update_p(kz, nu, s)
         self._cz += dp
         self._cvz += dv
         if kz[0] > 0.0:
             kz[0] = 0.0
-        return True
+        return 1
 
-    def _range_outlier(self, t: float, h: float, gate_m: float) -> bool:
-        """Count an outlier; True when enough consecutive ones agree to re-initialise."""
+    def _reset_height(self, t: float, r_meas: float, why: str) -> None:
+        """Reset the height to the recent rejected readings: their median innovation, and their
+        trend as a velocity correction, with inflated variance (EKF2 resetHeightToLastKnown)."""
+        kz = self._kz
+        rej = self._range_rej
+        nus = sorted(nu for _, nu in rej)
+        off = nus[len(nus) // 2]
+        dv = 0.0
+        if len(rej) >= 2 and rej[-1][0] - rej[0][0] >= 0.15:
+            dv = (rej[-1][1] - rej[0][1]) / (rej[-1][0] - rej[0][0])
+        kz[0] += off
+        self._cz += off
+        kz[1] += dv
+        self._cvz += dv
+        kz[3] = r_meas + (0.1 * off) ** 2
+        kz[6] += _RESET_VEL_VAR + dv * dv
+        kz[4] = kz[5] = kz[7] = 0.0
+        if kz[0] > 0.0:
+            kz[0] = 0.0
+        self._kin_v[2] += dv
+        self._nis_range.clear()
+        self._range_rej.clear()
+        self._t_range_fused = t
+        self._note_reset(t, "height", f"{why}: dz {-off:+.3f} m up, dvz {dv:+.2f} m/s")
+
+    def _range_outlier(self, nu: float, gate_m: float) -> bool:
+        """Count an outlier; True when enough consecutive ones agree to re-initialise.
+
+        Agreement is between their innovations (reading minus the filter at its time), so a
+        real step is recognised while the vehicle climbs or descends through it.
+        """
         n = self._n
         n["range_outliers"] += 1
-        if self._range_consec_out > 0 and abs(h - self._range_out_h) <= max(gate_m, self.params.range_gate_m):
+        agree_m = max(gate_m, self.params.range_gate_m)
+        if self._range_consec_out > 0 and abs(nu - self._range_out_nu) <= agree_m:
             self._range_consec_out += 1
         else:
             self._range_consec_out = 1
-        self._range_out_h = h
+        self._range_out_nu = nu
         if self._range_consec_out >= self.params.range_reset_count:
             n["range_resets"] += 1
             self._range_consec_out = 0
@@ -990,6 +1379,7 @@ class Estimator:
         cy, sy = _cos(yaw), _sin(yaw)
         vn = cy * vbx - sy * vby
         ve = sy * vbx + cy * vby
+        self._flow_meas = (vn, ve)
         self._x += vn * dt
         self._y += ve * dt
         a = 1.0 - _exp(-self._w_vel * dt)
@@ -999,31 +1389,14 @@ class Estimator:
         self._paper_vel_std = sig_v * _sqrt(a / (2.0 - a))
         return True
 
-    def _paper_range(self, t: float, h: float) -> bool:
-        p = self.params
+    def _paper_range(self, t: float, h: float, reset: bool) -> None:
+        """Paper: take a sonar height the shadow filter accepted; z_dot by filtered differentiation."""
         t_last = self._t_h_last
-        if self._dz_active:
-            if h <= p.range_min_m + p.dead_zone_exit_gate_m:
-                h_pred = h  # just out of the dead zone: the open-loop model may be well off
-            else:
-                h_pred = -self._z  # the thrust model's height
-            gate = p.dead_zone_exit_gate_m
-        elif t_last is not None and self._height_known:
-            span = t - t_last
-            if span > _PAPER_VZ_MAX_GAP_S:
-                span = _PAPER_VZ_MAX_GAP_S
-            h_pred = self._h_last - self._vz * span
-            gate = p.range_gate_m
-        else:
-            h_pred = h  # first height ever (started in the air): take it
-            gate = p.range_gate_m
-        if abs(h - h_pred) > gate:
-            if not self._range_outlier(t, h, gate):
-                return False
-            t_last = None  # re-initialised: do not differentiate across the step
-        else:
-            self._range_consec_out = 0
-        if t_last is not None and not self._dz_active:
+        if reset:
+            # re-initialised to the readings: no derivative across the step; the shadow filter's
+            # velocity (IMU and sonar) is the best start
+            self._vz = self._kz[1]
+        elif t_last is not None and not self._dz_active:
             span = t - t_last
             if 0.0 < span <= _PAPER_VZ_MAX_GAP_S:
                 vz_raw = -(h - self._h_last) / span
@@ -1032,7 +1405,6 @@ class Estimator:
         self._h_last = h
         self._t_h_last = t
         self._z = -h
-        return True
 
     def _paper_dead_zone_step(self, dt: float, roll: float, pitch: float) -> None:
         """Vertical model on the commanded thrust: z_ddot = g - k T cos(roll) cos(pitch) / m (NED).

@@ -130,8 +130,9 @@ class EstimatorParams:
         ``resetHeightToLastKnown``; EKF2 waits seconds, a 10 Hz sonar under a 0.7 m hover
         cannot). 0.5 s is five readings, so one spike or two never trigger it.
     integrity_nis_window : int
-        Innovation monitor: normalised squared innovations kept per sensor (sonar readings;
-        fused flow samples). 10 sonar readings are 1 s.
+        Innovation monitor: normalised squared innovations kept for the sonar (10 readings are
+        1 s); fused flow keeps four times as many samples (0.4 s at 100 Hz). A reading that
+        triggers a reset clears the window instead (the step is taken, not an innovation).
     integrity_nis_cap : float
         Each normalised squared innovation enters the window capped at this (a gated-out spike
         counts 25, a 5-sigma value, not its real 1e4).
@@ -144,16 +145,17 @@ class EstimatorParams:
         flow_vs_imu: time constant with which the IMU-propagated horizontal velocity is pulled
         towards flow (a constant accelerometer/attitude error e shows as e * tau).
     integrity_flow_vel_m_s : float
-        flow_vs_imu trips when the low-passed (0.5 s) flow-minus-IMU velocity exceeds this. A
+        flow_vs_imu trips when the low-passed (0.2 s) flow-minus-IMU velocity exceeds this. A
         1 deg attitude error is 0.17 m/s^2 (0.17 m/s here); measured peaks stay below 0.3 m/s.
     integrity_sonar_bw_rad_s : float
-        sonar_vs_thrust: bandwidth of the vertical tracker driven by the thrust model
-        ``g - k T cos(roll) cos(pitch) / m`` and corrected by the sonar; a steady acceleration
-        mismatch a shows as a residual of a / bw^2.
+        sonar_vs_thrust: bandwidth (triple pole) of the vertical tracker driven by the thrust
+        model ``g - k T cos(roll) cos(pitch) / m`` plus a learnt acceleration offset, corrected by
+        the sonar. A steady model error (the simulator's plant is 20 % off nominal) is absorbed;
+        a step of a in unexplained acceleration peaks at 0.27 a / bw^2 (0.12 a at 1.5 rad/s).
     integrity_sonar_m : float
-        sonar_vs_thrust trips when the median of the last three residuals exceeds this: with
-        bw 2 rad/s, 0.5 m is a sustained 2 m/s^2 (20 % of the hover thrust) the thrust model
-        does not explain, beyond the 10 % plant mismatch and ground effect.
+        sonar_vs_thrust trips when the median of the last three residuals exceeds this: 0.3 m
+        is a sudden 2.5 m/s^2 (a quarter of g) neither thrust nor its learnt offset explain, or a
+        sonar that stops following the vehicle by 0.3 m.
     integrity_thrust_stale_s : float
         Thrust-based monitors pause when the last commanded thrust is older (manual flight).
     integrity_max_pos_std_m, integrity_max_vel_std_m_s, integrity_max_z_std_m : float
@@ -228,8 +230,8 @@ class EstimatorParams:
     integrity_nis_max: float = 9.0
     integrity_flow_tau_s: float = 1.0
     integrity_flow_vel_m_s: float = 0.75
-    integrity_sonar_bw_rad_s: float = 2.0
-    integrity_sonar_m: float = 0.5
+    integrity_sonar_bw_rad_s: float = 1.5
+    integrity_sonar_m: float = 0.3
     integrity_thrust_stale_s: float = 0.2
     integrity_max_pos_std_m: float = 2.0
     integrity_max_vel_std_m_s: float = 1.0
