@@ -520,6 +520,7 @@ class StandbyDaemon:
             outcome.error = exc
         finally:
             self._flight = None
+            self._install_signals()  # Flight.run removed its handlers (and so ours) on its way out
             with contextlib.suppress(Exception):
                 async with asyncio.timeout(3.0):
                     await backend.close()
@@ -566,7 +567,12 @@ def standby_main(config_path: str) -> int:
     loop = asyncio.new_event_loop()
     try:
         daemon = StandbyDaemon(cfg)
-        return loop.run_until_complete(daemon.serve())
+        try:
+            return loop.run_until_complete(daemon.serve())
+        except KeyboardInterrupt:
+            # a SIGINT in the instant between a flight's end and our handlers' return: the flight
+            # is over (on the ground), so this is a plain stop
+            return 0
     finally:
         with contextlib.suppress(Exception):
             loop.run_until_complete(loop.shutdown_asyncgens())
