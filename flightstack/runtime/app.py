@@ -10,10 +10,17 @@ Latest-value mailboxes connect the loops, never queues. ``dt`` for the controlle
 at their rates (they are discretised once); sample ages are measured against the sample
 timestamps and feed the supervisor's staleness rules.
 
-Failure handling: any task that raises cancels the group; the ``finally`` runs the safe path
-(release control to the pilot / vehicle failsafe; disarm on the ground) under its own timeout
-and closes the log, so every row up to the failure is on disk. SIGINT/SIGTERM: the first asks
-the supervisor to land now, the second stops the flight through the same safe path.
+Ending a flight (docs/safety.md, "Safe path"): every end (normal landing, operator stop, time
+limit, a stalled or crashed loop, a link error) goes through one safe path chosen by the
+vehicle's state as the land detector (``flightstack/safety/land_detector.py``) sees it, never by
+the simulator's truth: on the ground, disarm; in the air, never disarm, stop the motors or
+command zero thrust: hand over (PX4: leave offboard to PX4's own failsafe; AscTec: hand serial
+control back to the pilot; the simulator: its scripted pilot) or, where nobody else can fly, fly
+a blind descent (``flightstack/control/blind_descent.py``) down to the land detector's
+``landed`` and then disarm. Every path is bounded in time and logged. The loops catch their own
+failures, so the backend's I/O stays alive for the safe path; the watchdog owns the time limit,
+the stop signals and position-loop stalls, so none of them depends on the loop that may be
+frozen. SIGINT: the first lands now, the second stops through the safe path; SIGTERM stops.
 """
 
 from __future__ import annotations
@@ -29,6 +36,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from flightstack.control.blind_descent import BlindDescent
 from flightstack.core.backend import VehicleBackend
 from flightstack.core.disturbances import DisturbanceSet
 from flightstack.core.errors import (
@@ -49,11 +57,13 @@ from flightstack.log.columns import EXTRA_COLUMNS, REQUIRED_COLUMNS, TRUTH_COLUM
 from flightstack.runtime.attitude_thread import RealtimeLoopThread
 from flightstack.runtime.operator import key_reader
 from flightstack.runtime.stats import LoopStats
+from flightstack.safety.land_detector import HoverThrustEstimator, LandDetector, LandState
 
 log = logging.getLogger(__name__)
 
 _NONE3: tuple[None, None, None] = (None, None, None)
 _NONE9 = (None,) * 9
+_NAN3 = (math.nan, math.nan, math.nan)
 
 G_M_S2 = 9.80665
 ATTITUDE_RATE_HZ = 500.0
@@ -61,13 +71,37 @@ POSITION_RATE_HZ = 100.0
 WATCHDOG_RATE_HZ = 50.0
 PREARM_WAIT_S = 3.0  # how long we wait for fresh sensors before refusing to arm
 ARM_CONFIRM_TIMEOUT_S = 3.0  # the vehicle must report armed within this
-SAFE_STOP_TIMEOUT_S = 2.0  # bound on the safe path's backend calls
+SAFE_STOP_TIMEOUT_S = 2.0  # bound on the safe path's backend calls (hand-over, disarm)
+#: bound on a safe-path blind descent (from the fence ceiling at 0.3 m/s plus margin)
+SAFE_DESCENT_TIMEOUT_S = 30.0
+#: bound on watching the vehicle's own link-loss landing after the link to it was lost
+LINK_LOSS_WATCH_S = 30.0
 MAX_FLIGHT_MARGIN_S = 120.0  # a mission that overruns its nominal duration by this is aborted
 STATUS_PERIOD_S = 0.5
+#: a position loop silent this long ends the flight through the safe path (the watchdog)
+POSITION_STALL_END_S = 1.0
+#: a stop (signal, time limit) the position loop has not acted on within this is enforced by the
+#: watchdog, which then cancels the loop
+STOP_ENFORCE_S = 0.2
+#: take-off confirmation: the land detector must report airborne and the sonar must rise within
+#: this of the start of the take-off
+TAKEOFF_CONFIRM_S = 5.0
+#: after touchdown: how long to wait for the vehicle's own land detector, and to retry a refused
+#: disarm (PX4 refuses a disarm until its land detector says landed)
+DISARM_RETRY_S = 0.5
+DISARM_WAIT_S = 15.0
+#: while waiting to disarm on the ground: thrust ramped down at this fraction of hover per second
+#: to this fraction of hover (never before the land detector says landed)
+TOUCHDOWN_RAMP_FRAC_S = 1.0
+TOUCHDOWN_IDLE_FRAC = 0.1
 
 
 class StopFlight(Exception):
     """Raised inside the TaskGroup to end the flight (normal end or stop request)."""
+
+
+class _LoopFailed(Exception):
+    """A loop task failed; carries the original exception (the director runs the safe path)."""
 
 
 @dataclass
@@ -161,6 +195,34 @@ class Flight:
         self._range_seq = 0
         self._last_status_wall = 0.0
         self.dist: DisturbanceSet = components.disturbances
+        # ---- what decides on the ground / in the air (never the simulator's truth)
+        self.land = LandDetector()
+        self.hover = HoverThrustEstimator(components.hover_thrust_n)
+        self.blind = BlindDescent()
+        self._land_state = LandState.LANDED
+        self._takeoff_t_s = math.nan  # mission time the take-off started
+        self._takeoff_checked = False
+        #: why the flight ends (set once; the director's safe path acts on it)
+        self._end: str | None = None
+        self._pos_task: asyncio.Task[None] | None = None
+        self._att_task: asyncio.Task[None] | None = None
+        self._att_dead = False
+        self._stop_asked_wall = math.nan
+        self._stop_asked_s = math.nan
+        self._deadline_total_s = math.inf
+        self._last_ref = Reference(0.0, 0.0, 0.0)
+        self._runner_done = False
+        self._touchdown_at_s = math.nan
+        self._fresh_range = False
+        self._manual_fallback = bool(getattr(components.supervisor_params, "manual_fallback", True))
+        self._disarm_refusals = 0
+        self._att_restarts = 0
+        self._have_sonar = False
+        self._sonar_rose = False
+        self._disarm_pending = False
+        self._next_disarm_s = -math.inf
+        self._tg: asyncio.TaskGroup
+        self._backend_kind = str(getattr(components.supervisor_params, "backend_kind", "sim"))
 
     # ------------------------------------------------------------------ helpers
     def now(self) -> float:
@@ -260,32 +322,60 @@ class Flight:
         self.operator("OPERATOR_KILL" if self._kill_signals % 2 == 1 else "OPERATOR_KILL_CONFIRM")
 
     def _on_stop_signal(self) -> None:
-        self.outcome.aborted = "stopped by signal"
-        self._done = True
+        self._request_end("stopped by signal", operator="stop")
 
     def _on_signal(self) -> None:
         self._stop_requests += 1
-        if self._stop_requests == 1 and self._autonomous and not self._done:
+        if self._stop_requests == 1 and self._autonomous and not self._done and self._end is None:
             self._land_requested = True
+            self.outcome.operator_stop = "land_now"
             log.warning("SIGINT: landing now (send it again to stop at once through the safe path)")
         else:
-            self.outcome.aborted = "stopped by signal"
-            self._done = True
+            self._request_end("stopped by signal", operator="stop")
+
+    def _request_end(self, reason: str, *, operator: str | None = None, aborted: bool = True) -> None:
+        """Ask the flight to end through the safe path (first reason wins). The position loop acts
+        on it at its next tick; the watchdog enforces it if the loop does not."""
+        if operator is not None:
+            self.outcome.operator_stop = operator
+        if self._end is None:
+            self._end = reason
+            if aborted and self.outcome.aborted is None:
+                self.outcome.aborted = reason
+            try:
+                self._stop_asked_s = self.now()
+            except RuntimeError:
+                self._stop_asked_s = math.nan
+        self._done = True
 
     async def _safe_path(self) -> None:
-        """Release control to the pilot / vehicle failsafe; disarm when on the ground. Bounded."""
+        """After the task group ended (the backend's own I/O task failed, or the director did):
+        the backend may no longer be serviced, so only bounded one-shot calls are made. On the
+        ground (land detector) disarm; in the air hand over (never a disarm in the air)."""
         self._autonomous = False
         if self._att_thread is not None:
             self._att_thread.stop()
+        on_ground = self._mode in ("disarmed", "armed") or self.land.state is LandState.LANDED
         try:
             async with asyncio.timeout(SAFE_STOP_TIMEOUT_S):
-                await asyncio.shield(self.backend.release_control())
-                truth = self.backend.truth()
-                if truth is None or truth.on_ground:
+                if on_ground:
                     await asyncio.shield(self.backend.disarm())
+                    self.outcome.safe_actions.append("disarm_on_ground")
+                else:
+                    await asyncio.shield(self.backend.release_control())
+                    self.outcome.safe_actions.append("hand_over")
+                    self.event(
+                        self._t_rel(),
+                        "safe_path",
+                        "in the air: control handed to the pilot / vehicle failsafe",
+                    )
         except (TimeoutError, BackendError, OSError) as exc:
             log.warning("safe path incomplete: %s", exc)
-        self._set_mode_direct("manual" if self._mode not in ("disarmed",) else "disarmed", "safe path")
+            self.event(self._t_rel(), "safe_path", f"incomplete: {type(exc).__name__}: {exc}")
+        if on_ground:
+            self._set_mode_direct("disarmed", "safe path: on the ground")
+        else:
+            self._set_mode_direct("manual", "safe path: in the air, handed over")
 
     def _set_mode_direct(self, mode: str, reason: str) -> None:
         if mode != self._mode:
@@ -379,6 +469,13 @@ class Flight:
         self._apply_decision(0.0, c.supervisor_handle(0.0, "TAKEOFF_START"))
         self._dist_state = {d.name: False for d in self.dist.items}
         self._engage(c.estimator.estimate(now))
+        self.land.reset_landed(now)
+        self._takeoff_t_s = 0.0
+        self._tg = tg
+        deadline_total = c.runner.duration_s() + MAX_FLIGHT_MARGIN_S
+        if self.max_duration_s is not None:
+            deadline_total = min(deadline_total, self.max_duration_s)
+        self._deadline_total_s = deadline_total
         if b.command_level is CommandLevel.MOTOR:
             if self.realtime:
                 self._att_thread = RealtimeLoopThread(
@@ -386,16 +483,309 @@ class Flight:
                 )
                 self._att_thread.start()
             else:
-                tg.create_task(self._attitude_loop())
-        tg.create_task(self._watchdog_loop())
-        await self._position_loop()
-        # normal end: disarm on the ground
-        with contextlib.suppress(BackendError):
-            truth = b.truth()
-            if self._mode in ("disarmed", "land") or truth is None or truth.on_ground:
-                await b.disarm()
+                self._att_task = tg.create_task(self._guard(self._attitude_loop(), "attitude loop"))
+        wd = tg.create_task(self._guard(self._watchdog_loop(), "watchdog"))
+        self._pos_task = tg.create_task(self._guard(self._position_loop(), "position loop"))
+        await asyncio.wait({self._pos_task})
+        if self._pos_task.cancelled() and self._end is None:
+            self._request_end("position loop cancelled")
+        # the one safe path, with the backend's I/O still running
+        await self._finish()
+        self._done = True
+        wd.cancel()
         del loop
         raise StopFlight()
+
+    async def _guard(self, coro: Any, name: str) -> None:
+        """Run a loop; its failure ends the flight through the safe path instead of tearing the
+        task group down (the backend's I/O must stay alive for the safe path)."""
+        try:
+            await coro
+        except asyncio.CancelledError:
+            raise
+        except Exception as exc:
+            self._loop_failure(name, exc)
+
+    def _loop_failure(self, name: str, exc: BaseException) -> None:
+        mt = self._t_rel()
+        if name == "attitude loop":
+            self._att_dead = True
+        if self.outcome.error is None:
+            self.outcome.error = exc
+        if isinstance(exc, LinkLost):
+            self.outcome.link_lost = True
+            self.event(mt, "error", f"{name}: {type(exc).__name__}: {exc}")
+            self._request_end(f"link lost: {exc}", aborted=False)
+            return
+        if isinstance(exc, BackendError):
+            self.event(mt, "error", f"{name}: {type(exc).__name__}: {exc}")
+            self._request_end(f"{name}: backend error: {exc}")
+            return
+        self.outcome.aborted = self.outcome.aborted or f"task crashed: {type(exc).__name__}: {exc}"
+        self.event(mt, "error", f"task crash: {name}: {type(exc).__name__}: {exc}")
+        try:
+            self._apply_decision(mt, self.c.supervisor.on_crash(mt, f"{name}: {type(exc).__name__}"))
+        except Exception:  # noqa: BLE001 - the safe path must run whatever the supervisor does
+            log.exception("supervisor on_crash failed")
+        self._request_end(f"task crashed: {name}: {type(exc).__name__}: {exc}")
+
+    # ------------------------------------------------------------------ the safe path
+    def _vehicle_armed(self) -> bool:
+        link = self.backend.link.get()
+        return bool(link is not None and link.armed)
+
+    async def _finish(self) -> None:
+        """The safe path by state, inside the task group. Bounded; every branch is logged.
+
+        - already disarmed (normal touchdown, the vehicle disarmed itself): nothing;
+        - operator kill confirmed (mode emergency): disarm, on purpose;
+        - the link to the vehicle is lost: nothing can be commanded; on the simulator the
+          vehicle's own link-loss failsafe lands it, and the log keeps running until it disarms;
+        - on the ground (land detector ``landed``): disarm;
+        - in the air with someone else to fly (hardware: the pilot / the vehicle's own failsafe;
+          the simulator with a scripted pilot): hand over, never disarm;
+        - in the air with nobody else (simulator without a pilot): blind descent to ``landed``,
+          then disarm.
+        """
+        reason = self._end or "flight ended"
+        self._done = True
+        if self.outcome.landed_disarmed or (self._mode == "disarmed" and not self._vehicle_armed()):
+            return
+        if self._mode == "emergency":
+            with contextlib.suppress(BackendError, TimeoutError):
+                async with asyncio.timeout(SAFE_STOP_TIMEOUT_S):
+                    await self.backend.disarm()
+            self.outcome.safe_actions.append("operator_kill")
+            return
+        if self.outcome.link_lost:
+            await self._watch_vehicle_landing(reason)
+            return
+        if self.land.state is LandState.LANDED:
+            if await self._disarm_on_ground(reason):
+                return
+            await self._hand_over(f"{reason}; disarm not confirmed")
+            return
+        if self._backend_kind != "sim" or self._manual_fallback:
+            await self._hand_over(reason)
+            return
+        await self._safe_blind_descent(reason)
+
+    async def _disarm_on_ground(self, reason: str) -> bool:
+        """Disarm a landed vehicle: wait for the vehicle's own land detector where it has one,
+        retry a refusal (PX4: "Disarming denied: not landed") until it disarms, the vehicle
+        disarms itself, or ``DISARM_WAIT_S``."""
+        mt = self._t_rel()
+        self.event(mt, "safe_path", f"on the ground ({reason}): disarm")
+        deadline = self.now() + DISARM_WAIT_S
+        refusals = 0
+        while True:
+            if await self._try_disarm():
+                self.outcome.safe_actions.append("disarm_on_ground")
+                return True
+            refusals += 1
+            if self.now() > deadline:
+                self.event(self._t_rel(), "safe_path", f"disarm not confirmed after {DISARM_WAIT_S:g} s")
+                return False
+            await asyncio.sleep(DISARM_RETRY_S)
+
+    async def _try_disarm(self) -> bool:
+        """One bounded disarm attempt; True once the vehicle is disarmed (by us or by itself)."""
+        b = self.backend
+        link = b.link.get()
+        if link is not None and not link.armed:
+            self._disarmed_done()
+            return True
+        vstate = link.landed_state if link is not None else ""
+        if vstate not in ("", "on_ground"):
+            return False  # the vehicle's own land detector has not confirmed yet: wait
+        try:
+            async with asyncio.timeout(SAFE_STOP_TIMEOUT_S):
+                await b.disarm()
+        except CommandRejected as exc:
+            self._disarm_refusals += 1
+            if self._disarm_refusals == 1 or self._disarm_refusals % 10 == 0:
+                self.event(
+                    self._t_rel(), "disarm_refused", f"{exc} (attempt {self._disarm_refusals}, retrying)"
+                )
+            return False
+        except (TimeoutError, BackendError, OSError) as exc:
+            self.event(self._t_rel(), "disarm_refused", f"{type(exc).__name__}: {exc}")
+            return False
+        self._disarmed_done()
+        return True
+
+    def _disarmed_done(self) -> None:
+        mt = self._t_rel()
+        if self._mode != "disarmed":
+            now = self.now()
+            self._apply_decision(
+                mt, self.c.supervisor_update(self._supervisor_inputs(now, self.c.estimator.estimate(now)))
+            )
+        if self._mode != "disarmed":
+            self._apply_decision(mt, self.c.supervisor_handle(mt, "DISARM"))
+            self._set_mode_direct("disarmed", "disarmed on the ground")
+        self.c.estimator.set_on_ground(self.now(), True)
+        self.outcome.landed_disarmed = True
+        self._autonomous = False
+
+    async def _hand_over(self, reason: str) -> None:
+        mt = self._t_rel()
+        self._autonomous = False
+        if self._att_thread is not None:
+            self._att_thread.stop()
+        who = "the vehicle's own failsafe / the pilot" if self._backend_kind != "sim" else "the pilot"
+        self.event(mt, "safe_path", f"in the air ({reason}): never disarm; control handed to {who}")
+        self.outcome.safe_actions.append("hand_over")
+        try:
+            async with asyncio.timeout(SAFE_STOP_TIMEOUT_S):
+                await asyncio.shield(self.backend.release_control())
+        except (TimeoutError, BackendError, OSError) as exc:
+            self.event(self._t_rel(), "safe_path", f"hand-over incomplete: {type(exc).__name__}: {exc}")
+        self._set_mode_direct("manual", f"safe path: {reason}")
+
+    async def _watch_vehicle_landing(self, reason: str) -> None:
+        """The link is lost: the stack cannot command. On the simulator keep the log running
+        (bounded) while the vehicle's own link-loss failsafe lands and disarms it."""
+        self._autonomous = False
+        self._set_mode_direct("manual", f"{reason}: the vehicle's own failsafe flies")
+        self.outcome.safe_actions.append("vehicle_failsafe")
+        if self._backend_kind != "sim":
+            return
+        loop = asyncio.get_running_loop()
+        t_end = loop.time() + LINK_LOSS_WATCH_S
+        period = 1.0 / POSITION_RATE_HZ
+        while loop.time() < t_end:
+            await asyncio.sleep(period)
+            now = loop.time()
+            mt = round(now - self._t0_s, 9)
+            if not self._estimator_inline or self._att_dead or self._att_task is None:
+                self._estimator_feed()
+            est = self.c.estimator.estimate(now)
+            self._land_update(now, mt, est)
+            self._log_row(mt, self._last_ref, est, self.backend.truth(), math.nan, math.nan, _NAN3, False)
+            if not self._vehicle_armed():
+                self.event(mt, "safe_path", "the vehicle landed and disarmed itself")
+                self._set_mode_direct("disarmed", "vehicle disarmed itself")
+                return
+        self.event(self._t_rel(), "safe_path", f"vehicle still armed after {LINK_LOSS_WATCH_S:g} s")
+
+    async def _safe_blind_descent(self, reason: str) -> None:
+        """In the air with nobody else to fly: the blind descent, then disarm. Bounded."""
+        loop = asyncio.get_running_loop()
+        b = self.backend
+        mt = self._t_rel()
+        self.event(mt, "safe_path", f"in the air ({reason}), nobody else to fly: blind descent")
+        if "blind_descent" not in self.outcome.safe_actions:
+            self.outcome.safe_actions.append("blind_descent")
+        if self._mode != "land":
+            self._set_mode_direct("land", f"safe path: blind descent ({reason})")
+        if not self.blind.active:
+            self.blind.start(loop.time(), b.imu.get(), None, self._height_hint())
+        self._phase = "blind_descent"
+        self._autonomous = True
+        if (
+            b.command_level is CommandLevel.MOTOR
+            and not self.realtime
+            and (self._att_task is None or self._att_task.done())
+        ):
+            if self._att_dead and self._att_restarts >= 1:
+                await self._hand_over(f"{reason}; the attitude loop cannot run")
+                return
+            self._att_restarts += 1
+            self._att_dead = False
+            self._att_task = self._tg.create_task(self._guard(self._attitude_loop(), "attitude loop"))
+        period = 1.0 / POSITION_RATE_HZ
+        t_start = loop.time()
+        k = 0
+        while True:
+            k += 1
+            delay = t_start + k * period - loop.time()
+            await asyncio.sleep(delay if delay > 0 else 0)
+            now = loop.time()
+            mt = round(now - self._t0_s, 9)
+            if not self._estimator_inline or self._att_dead:
+                self._estimator_feed()
+            est = self.c.estimator.estimate(now)
+            self._land_update(now, mt, est)
+            if self.land.state is LandState.LANDED:
+                self.event(mt, "safe_path", "blind descent landed")
+                if await self._disarm_on_ground("blind descent landed"):
+                    self._log_row(mt, self._last_ref, est, b.truth(), math.nan, math.nan, _NAN3, False)
+                    return
+                await self._hand_over("blind descent landed; disarm not confirmed")
+                return
+            if self._att_dead and b.command_level is CommandLevel.MOTOR:
+                await self._hand_over(f"{reason}; the attitude loop failed during the descent")
+                return
+            try:
+                await self._fly_blind(now)
+            except BackendError as exc:
+                self.event(mt, "error", f"safe path: {type(exc).__name__}: {exc}")
+                return
+            self._log_row(mt, self._last_ref, est, b.truth(), 0.0, 0.0, _NAN3, True)
+            if now - t_start > SAFE_DESCENT_TIMEOUT_S:
+                await self._hand_over(f"blind descent not landed within {SAFE_DESCENT_TIMEOUT_S:g} s")
+                return
+
+    async def _fly_blind(self, now: float) -> None:
+        """One blind-descent command: level, yaw held, thrust shaped (never zero)."""
+        b = self.backend
+        fs = self.flow_source if self.flow_source is not None else b
+        rng = fs.range.get()
+        cmd = self.blind.step(now, b.imu.get(), rng, self._fresh_range, self.hover.value_n)
+        self._thrust_n = cmd.thrust_n
+        self.c.estimator.on_thrust(now, cmd.thrust_n, self.c.mass_kg)
+        if b.command_level is CommandLevel.MOTOR:
+            self._mailbox.value = (now, 0.0, 0.0, cmd.yaw_rad, cmd.thrust_n)
+        else:
+            await b.send_attitude(AttitudeThrustCommand(now, 0.0, 0.0, cmd.yaw_rad, cmd.thrust_n))
+
+    def _height_hint(self) -> float | None:
+        """Best guess of the height above the floor for bounding a blind descent: the sonar while
+        it reads in range, else the fence ceiling (the estimate is not trusted here)."""
+        fs = self.flow_source if self.flow_source is not None else self.backend
+        rng = fs.range.get()
+        if rng is not None and self._fresh_range and rng.min_distance_m < rng.distance_m < rng.max_distance_m:
+            return rng.distance_m
+        return float(self.c.supervisor_params.fence_alt_max_m)
+
+    def _land_update(self, now: float, mt: float, est: StateEstimate) -> None:
+        """Feed the land detector and the hover-thrust estimator; log land-state changes."""
+        b = self.backend
+        fs = self.flow_source if self.flow_source is not None else b
+        imu = b.imu.get()
+        rng = fs.range.get()
+        fresh = rng is not None and now - rng.timestamp_s <= 0.5
+        self._fresh_range = fresh
+        if rng is not None:
+            self._have_sonar = True
+            if fresh and rng.distance_m > rng.min_distance_m + self.land.p.sonar_rise_m:
+                self._sonar_rose = True
+        trusted = est.healthy and not getattr(est, "integrity", "") and not self.blind.active
+        commanding = self._autonomous and self._mode not in ("disarmed", "manual", "armed")
+        thrust = self._thrust_n if commanding and self._thrust_n > 0.0 else math.nan
+        link = b.link.get()
+        st = self.land.update(
+            now,
+            imu=imu,
+            thrust_n=thrust,
+            hover_thrust_n=self.hover.value_n,
+            vz_m_s=est.vz_m_s if trusted else None,
+            z_m=est.z_m if trusted else None,
+            rng=rng,
+            range_fresh=fresh,
+            vehicle_landed=link.landed_state if link is not None else "",
+        )
+        if st.state is not self._land_state:
+            self.event(mt, "land_detector", f"{self._land_state.value}->{st.state.value}: {st.detail}")
+            self._land_state = st.state
+        if imu is not None:
+            # learn the hover thrust airborne and clear of the ground (the sonar above its
+            # minimum where there is one: in ground contact the floor carries part of the weight)
+            if st.airborne and math.isfinite(thrust) and (st.sonar_up or not self._have_sonar):
+                self.hover.update(now, thrust, imu)
+            if not self.blind.active:
+                self.blind.observe(imu)
 
     def _engage(self, est: StateEstimate) -> None:
         """Bumpless: controllers start from the current attitude and thrust."""
@@ -513,18 +903,50 @@ class Flight:
 
     # ------------------------------------------------------------------ watchdog
     async def _watchdog_loop(self) -> None:
-        """Independent of the position loop: runs the supervisor too, so a stalled position
-        loop (or attitude thread) is noticed and autonomy dropped within the rule's deadline."""
+        """Independent of the position loop. It owns what must work when that loop is frozen:
+
+        - the flight's time limit (``--max-duration`` or the mission's duration plus a margin);
+        - stop requests (signals, the time limit): a loop that has not acted on one within
+          ``STOP_ENFORCE_S`` is cancelled, and the director runs the safe path;
+        - stalls: a position loop silent for ``POSITION_STALL_END_S`` ends the flight through the
+          safe path; a shorter silence runs the supervisor here, so its ``loop_stalled`` rule
+          still drops autonomy within the rule's deadline.
+        """
         period = 1.0 / WATCHDOG_RATE_HZ
         c = self.c
-        while not self._done:
+        while True:
             await asyncio.sleep(period)
             now = self.now()
+            mt = self.mission_time(now)
             if self._att_thread is not None and self._att_thread.error is not None:
                 raise RuntimeError(f"attitude thread failed: {self._att_thread.error!r}")
-            if now - self.pos_stats.last_tick_s <= 1.5 / POSITION_RATE_HZ:
+            pos = self._pos_task
+            if pos is None or pos.done():
+                if self._done:
+                    return
+                continue
+            last = self.pos_stats.last_tick_s if self.pos_stats.ticks else self._t0_s
+            age = now - last
+            if mt > self._deadline_total_s and self._end is None:
+                msg = f"flight exceeded its time limit ({self._deadline_total_s:.0f} s)"
+                self.event(mt, "error", msg)
+                self._request_end(msg)
+            if self._end is not None:
+                asked = self._stop_asked_s if math.isfinite(self._stop_asked_s) else now
+                if now - asked > STOP_ENFORCE_S and age > STOP_ENFORCE_S:
+                    self.event(
+                        mt, "watchdog", f"position loop did not stop within {STOP_ENFORCE_S:g} s: cancelled"
+                    )
+                    pos.cancel()
+                continue
+            if age > POSITION_STALL_END_S:
+                msg = f"position loop stalled ({age:.2f} s silent)"
+                self.event(mt, "error", f"{msg}: ending the flight through the safe path")
+                self._request_end(msg)
+                pos.cancel()
+                continue
+            if age <= 1.5 / POSITION_RATE_HZ:
                 continue  # the position loop is alive and runs the supervisor itself
-            mt = self.mission_time(now)
             est = c.estimator.estimate(now)
             decision = c.supervisor_update(self._supervisor_inputs(now, est))
             self._apply_decision(mt, decision)
@@ -554,15 +976,13 @@ class Flight:
             c.runner_holding = False
 
     # ------------------------------------------------------------------ position loop
-    def _supervisor_inputs(self, now_s: float, est: StateEstimate, truth: Any = None) -> Any:
+    def _supervisor_inputs(self, now_s: float, est: StateEstimate) -> Any:
         b = self.backend
         fs = self.flow_source if self.flow_source is not None else b
         flow = fs.flow.get()
         rng = fs.range.get()
         imu = b.imu.get()
         bat = b.battery.get()
-        if truth is None:
-            truth = b.truth()
         return self.c.make_inputs(
             now_s=self.mission_time(now_s) if not math.isnan(self._t0_s) else 0.0,
             estimate=est,
@@ -578,7 +998,8 @@ class Flight:
             else None,
             position_loop_age_s=(now_s - self.pos_stats.last_tick_s) if self.pos_stats.ticks else 0.0,
             armed=self._mode != "disarmed",
-            on_ground=truth.on_ground if truth is not None else self._mode in ("disarmed", "armed"),
+            # the land detector's state: the simulator's truth never decides anything
+            on_ground=self.land.state is LandState.LANDED,
         )
 
     def _apply_decision(self, mt: float, decision: Any) -> None:
@@ -599,11 +1020,9 @@ class Flight:
         k = 0
         level_motor = b.command_level is CommandLevel.MOTOR
         prev_phase = "takeoff"
-        deadline_total = c.runner.duration_s() + MAX_FLIGHT_MARGIN_S
-        if self.max_duration_s is not None:
-            deadline_total = min(deadline_total, self.max_duration_s)
         freeze_windows = c.freeze_windows
         tick_hook = self.hooks.get("position_tick")
+        take_events = getattr(c.estimator, "take_events", None)
         self._was_autonomous = True
         self._autonomous = True
         while not self._done:
@@ -626,63 +1045,108 @@ class Flight:
             if tick_hook is not None:
                 tick_hook(mt)  # tests: inject a failure inside a loop task
             est = c.estimator.estimate(now)
-            truth = b.truth()
+            if take_events is not None:
+                for row in take_events():
+                    # (t_s, name, detail) or (name, detail): logged at this tick's mission time
+                    self.event(mt, str(row[-2]), str(row[-1]))
+            truth = b.truth()  # for the log only
+            self._land_update(now, mt, est)
+            if self._disarm_pending:
+                await self._disarm_tick(now, mt, est, truth)
+                continue
             # ---- safety
             if self._land_requested:
                 self._land_requested = False
                 self._operator_cmds.append("OPERATOR_LAND")
             while self._operator_cmds:
                 cmd = self._operator_cmds.pop(0)
+                if cmd == "OPERATOR_LAND" and self.outcome.operator_stop is None:
+                    self.outcome.operator_stop = "land_now"
                 self._apply_decision(mt, c.supervisor_handle(mt, cmd))
-            decision = c.supervisor_update(self._supervisor_inputs(now, est, truth))
+            decision = c.supervisor_update(self._supervisor_inputs(now, est))
             self._apply_decision(mt, decision)
             autonomous = bool(decision.autonomous) and self._autonomous_allowed()
             await self._set_autonomy(autonomous, mt, est)
             mode = self._mode
             if mode == "emergency":
+                # only the operator's confirmed kill leads here: the motors stop on purpose
                 await b.disarm()
-                self._done = True
-            if mode == "hold" and not c.runner_holding:
-                c.runner.hold(mt, est)
-                c.runner_holding = True
-            elif mode != "hold" and c.runner_holding and mode in ("mission", "takeoff"):
-                c.runner.resume(mt, est)
-                c.runner_holding = False
-            if mode == "land" and not c.runner_landing and prev_phase != "land":
-                c.runner.land_now(mt, est)
-                c.runner_landing = True
+                self._request_end("operator kill")
+                break
+            if mode == "disarmed":
+                self._request_end("the vehicle disarmed itself")
+                break
+            blind = bool(getattr(decision, "blind", False))
+            if blind and not self.blind.active:
+                self.blind.start(now, b.imu.get(), None, self._height_hint())
+                self._phase = "blind_descent"
+                self.event(mt, "blind_descent", f"start: {decision.reason}")
+                if "blind_descent" not in self.outcome.safe_actions:
+                    self.outcome.safe_actions.append("blind_descent")
+            if not blind:
+                if mode == "hold" and not c.runner_holding:
+                    c.runner.hold(mt, est)
+                    c.runner_holding = True
+                elif mode != "hold" and c.runner_holding and mode in ("mission", "takeoff"):
+                    c.runner.resume(mt, est)
+                    c.runner_holding = False
+                if mode == "land" and not c.runner_landing and prev_phase != "land":
+                    c.runner.land_now(mt, est)
+                    c.runner_landing = True
+            # ---- take-off confirmation and touchdown: the land detector decides
+            if await self._takeoff_check(now, mt, mode):
+                continue
+            if (
+                self.land.state is LandState.LANDED
+                and self.land.ever_airborne
+                and mode
+                in (
+                    "takeoff",
+                    "mission",
+                    "hold",
+                    "land",
+                )
+            ):
+                self._touchdown(now, mt, mode, est)
+                await self._disarm_tick(now, mt, est, truth)
+                continue
             # ---- mission
-            hover = c.hover_thrust_n
-            ms = c.runner.step(mt, est, self._thrust_n, hover)
-            if ms.phase != prev_phase:
+            ms = c.runner.step(mt, est, self._thrust_n, c.hover_thrust_n)
+            if ms.phase != prev_phase and not blind:
                 self.event(mt, "phase", f"{prev_phase}->{ms.phase} ({ms.segment})")
-                if ms.phase == "mission" and prev_phase == "takeoff":
+                if ms.phase in ("mission", "land", "done") and self._mode == "takeoff":
+                    # take-off done (also for a mission that goes straight from take-off to land)
                     self._apply_decision(mt, c.supervisor_handle(mt, "TAKEOFF_DONE"))
-                elif ms.phase == "land" and self._mode == "mission":
+                if ms.phase in ("land", "done") and self._mode in ("mission", "hold"):
                     self._apply_decision(mt, c.supervisor_handle(mt, "MISSION_DONE"))
-                elif ms.phase == "done":
-                    self._apply_decision(mt, c.supervisor_handle(mt, "TOUCHDOWN"))
-                    await b.disarm()
-                    if self._mode != "disarmed":
-                        self._apply_decision(mt, c.supervisor_handle(mt, "DISARM"))
-                    c.estimator.set_on_ground(now, True)
-                    self.outcome.completed = True
-                    self._done = True
+                if ms.phase == "done":
+                    # the runner's touchdown rule is only a candidate: the land detector confirms
+                    self._runner_done = True
+                    self.event(
+                        mt,
+                        "touchdown_candidate",
+                        "landing reference on the ground; waiting for the land detector",
+                    )
                 prev_phase = ms.phase
             ref = ms.ref
-            self._phase = ms.segment
+            self._last_ref = ref
+            if not blind:
+                self._phase = ms.segment
             # ---- disturbances (events on their edges)
             self._disturbance_events(mt)
             # ---- control
             roll_ref = pitch_ref = yaw_ref = math.nan
             ude = (math.nan, math.nan, math.nan)
             out = None
-            if autonomous and not self._done:
+            if autonomous and not self._done and blind:
+                await self._fly_blind(now)
+                roll_ref, pitch_ref = 0.0, 0.0
+            elif autonomous and not self._done:
                 try:
                     out = c.position.step(ref, est)
                 except ControlInputError as exc:
                     # a non-finite estimate: keep the last setpoint this tick, never propagate it;
-                    # the supervisor's estimator rules decide what to do if it persists
+                    # the supervisor's estimate_untrusted rule takes over if it persists
                     self._control_rejects += 1
                     if self._control_rejects == 1 or self._control_rejects % 100 == 0:
                         self.event(mt, "control_input_rejected", f"{exc} (count {self._control_rejects})")
@@ -707,12 +1171,92 @@ class Flight:
             self._log_row(mt, ref, est, truth, roll_ref, pitch_ref, ude, autonomous)
             if self.status:
                 self._print_status(mt, ref, est)
-            if mt > deadline_total and not self._done:
-                self.outcome.aborted = f"flight exceeded its time limit ({deadline_total:.0f} s)"
-                self.event(mt, "error", self.outcome.aborted)
-                self._done = True
         if self.status:
             sys.stderr.write("\n")
+
+    async def _takeoff_check(self, now: float, mt: float, mode: str) -> bool:
+        """Take-off confirmation: airborne (land detector) and the sonar risen within
+        ``TAKEOFF_CONFIRM_S`` of the take-off, else the take-off failed. On the ground that
+        ends the flight there (disarm); in the air (airborne but the sonar never rose) a blind
+        descent. Returns True when this tick was spent on it."""
+        if self._takeoff_checked or mode not in ("takeoff", "mission", "hold"):
+            return False
+        airborne = self.land.ever_airborne
+        sonar_ok = self._sonar_rose or not self._have_sonar
+        if airborne and sonar_ok:
+            self._takeoff_checked = True
+            self.event(
+                mt,
+                "takeoff_confirmed",
+                f"airborne and sonar risen {mt - self._takeoff_t_s:.2f} s after take-off",
+            )
+            return False
+        if mt - self._takeoff_t_s < TAKEOFF_CONFIRM_S:
+            return False
+        self._takeoff_checked = True
+        why = "never airborne" if not airborne else "the sonar did not rise"
+        detail = (
+            f"{why} {TAKEOFF_CONFIRM_S:g} s after take-off (thrust {self._thrust_n:.2f} N, "
+            f"hover estimate {self.hover.value_n:.2f} N)"
+        )
+        self.outcome.takeoff_failed = f"take-off failed: {detail}"
+        self.event(mt, "takeoff_failed", detail)
+        if self.land.state is LandState.LANDED:
+            self._apply_decision(mt, self.c.supervisor_handle(mt, "DISARM", "take-off failed"))
+            self._disarm_pending = True
+            self._request_end(f"take-off failed: {why}", aborted=False)
+            self._done = False  # keep ticking until the disarm is confirmed
+            return True
+        self._apply_decision(mt, self.c.supervisor.request_blind_descent(mt, f"take-off failed: {why}"))
+        return False
+
+    def _touchdown(self, now: float, mt: float, mode: str, est: StateEstimate) -> None:
+        """The land detector says landed: the flight is over; disarm (with retries)."""
+        c = self.c
+        normal = mode == "land" and not self.blind.active
+        detail = f"landed in {mode}" + ("" if normal else " (not the planned landing)")
+        self.event(mt, "touchdown", detail)
+        self._touchdown_at_s = mt
+        self._apply_decision(mt, c.supervisor_handle(mt, "TOUCHDOWN"))
+        if mode in ("takeoff", "mission", "hold") and self.outcome.aborted is None:
+            self.outcome.aborted = f"landed unexpectedly in {mode}"
+        if normal:
+            self.outcome.completed = self.outcome.aborted is None
+        self._disarm_pending = True
+        self._next_disarm_s = -math.inf
+
+    async def _disarm_tick(self, now: float, mt: float, est: StateEstimate, truth: Any) -> None:
+        """After touchdown: keep the last (low) setpoint flowing, try to disarm every
+        ``DISARM_RETRY_S`` until the vehicle is disarmed or ``DISARM_WAIT_S`` passed."""
+        if now >= self._next_disarm_s:
+            self._next_disarm_s = now + DISARM_RETRY_S
+            if await self._try_disarm():
+                self._disarm_pending = False
+                self._log_row(mt, self._last_ref, est, truth, math.nan, math.nan, _NAN3, False)
+                self._done = True
+                return
+            if math.isfinite(self._touchdown_at_s) and mt - self._touchdown_at_s > DISARM_WAIT_S:
+                self._disarm_pending = False
+                self._request_end("landed, but the vehicle did not disarm")
+                return
+        if not math.isfinite(self._touchdown_at_s):
+            self._touchdown_at_s = mt
+        # on the ground (land detector): ramp the thrust down to near idle, so a vehicle with its
+        # own land detector (PX4: about 0.1 of its hover thrust) can confirm the landing
+        floor = TOUCHDOWN_IDLE_FRAC * self.hover.value_n
+        self._thrust_n = max(
+            floor, self._thrust_n - TOUCHDOWN_RAMP_FRAC_S * self.hover.value_n / POSITION_RATE_HZ
+        )
+        b = self.backend
+        box = self._mailbox.value
+        yaw = box[3] if box is not None else est.yaw_rad
+        if b.command_level is CommandLevel.MOTOR:
+            self._mailbox.value = (now, 0.0, 0.0, yaw, self._thrust_n)
+        elif self._autonomous:
+            with contextlib.suppress(BackendError):
+                await b.send_attitude(AttitudeThrustCommand(now, 0.0, 0.0, yaw, self._thrust_n))
+        self.pos_stats.tick(now, now, 0.0)
+        self._log_row(mt, self._last_ref, est, truth, math.nan, math.nan, _NAN3, False)
 
     def _autonomous_allowed(self) -> bool:
         return self._mode not in ("manual", "emergency", "disarmed")

@@ -98,7 +98,9 @@ CRASH_ACTION: dict[str, Action] = {
 #: estimator health reasons that leave the height unknown: the estimate is then not trusted for
 #: position control (a frozen z flown by HOLD/LAND was a fly-away), unlike a flow-only loss,
 #: where the height stays measured and x/y dead-reckon for the short HOLD -> LAND that follows
-HEIGHT_REASONS: frozenset[str] = frozenset({"no_height", "range_lost", "dead_zone_timeout", "imu_stale", "no_imu"})
+HEIGHT_REASONS: frozenset[str] = frozenset(
+    {"no_height", "range_lost", "dead_zone_timeout", "imu_stale", "no_imu"}
+)
 
 BACKEND_KINDS: frozenset[str] = frozenset(LINK_LOSS_ACTION)
 

@@ -262,9 +262,9 @@ class Decision:
 
     ``autonomous`` is True only when the stack may send autonomous commands: TAKEOFF, MISSION,
     HOLD or LAND with no pilot override. ``blind`` is True in a blind descent (mode LAND flown
-    without the position estimate; latched until disarmed). ``events`` are the new ``(event, detail)`` rows for the
-    log's events file since the previous call. ``failsafes`` names the active rules; ``gate`` is
-    the re-engagement gate's state in MANUAL ("" otherwise).
+    without the position estimate; latched until disarmed). ``events`` are the new
+    ``(event, detail)`` rows for the log's events file since the previous call. ``failsafes``
+    names the active rules; ``gate`` is the re-engagement gate's state in MANUAL ("" otherwise).
     """
 
     mode: Mode
@@ -501,6 +501,25 @@ class Supervisor:
             action = self._effective_action()
             if not self._in_force(action):
                 self._fire(_FAILSAFE_EVENT[action], reason)
+        return self._decision()
+
+    def request_blind_descent(self, now_s: float, detail: str) -> Decision:
+        """The runtime found the estimate unusable for a reason the rules cannot see (a take-off
+        the land detector calls airborne while the sonar never rose): blind descent, latched
+        for the flight like every other blind descent. Ignored on the ground and when disarmed."""
+        self._events = []
+        try:
+            self._advance(now_s)
+        except _BAD_INPUT:
+            self.input_errors += 1
+        detail = str(detail)
+        if self._mode in AUTONOMOUS_MODES or (self._mode is Mode.MANUAL and not self._p.manual_fallback):
+            if Action.BLIND_DESCENT > self._forced:
+                self._forced = Action.BLIND_DESCENT
+                self._forced_why = ("runtime", detail)
+            if not self._in_force(Action.BLIND_DESCENT):
+                self._fire(Event.FAILSAFE_BLIND, detail)
+            self._events.insert(0, ("failsafe", f"blind_descent_requested: {detail}"))
         return self._decision()
 
     # ------------------------------------------------------------------ tick
@@ -889,7 +908,8 @@ class Supervisor:
                 self._events.append(("mode", f"{old.value}->{new.value}: blind descent: {reason}"))
                 self._reason = reason
         if new is not old:
-            self._enter(old, new, event, reason if event is not Event.FAILSAFE_BLIND else f"blind descent: {reason}")
+            why = reason if event is not Event.FAILSAFE_BLIND else f"blind descent: {reason}"
+            self._enter(old, new, event, why)
         return True
 
     def _enter(self, old: Mode, new: Mode, event: Event, reason: str) -> None:

@@ -86,11 +86,18 @@ def test_task_crash_takes_safe_path_and_keeps_every_row(tmp_path: Path) -> None:
     rows = _rows(log)
     ts = [float(r["t_s"]) for r in rows]
     # every position tick up to the failure is on disk, at 100 Hz without gaps
-    assert ts[-1] == pytest.approx(crash_at - 0.01, abs=0.011)
-    assert len(ts) == pytest.approx(crash_at * 100, abs=2)
-    assert all(b - a == pytest.approx(0.01, abs=1e-6) for a, b in zip(ts, ts[1:], strict=False))
+    before = [t for t in ts if t < crash_at]
+    assert before[-1] == pytest.approx(crash_at - 0.01, abs=0.011)
+    assert len(before) == pytest.approx(crash_at * 100, abs=2)
+    assert all(b - a == pytest.approx(0.01, abs=1e-6) for a, b in zip(before, before[1:], strict=False))
+    # then the safe path in the air with nobody else to fly: a logged blind descent, never a
+    # disarm in the air, down to the land detector's landed, then the disarm
     events = (tmp_path / "crash.csv.events.csv").read_text()
-    assert "task crash" in events and "safe path" in events
+    assert "task crash" in events and "safe_path" in events and "blind descent landed" in events
+    after = [r for r in rows if float(r["t_s"]) >= crash_at]
+    assert after and all(r["phase"] == "blind_descent" for r in after[:-1])
+    assert rows[-1]["mode"] == "disarmed" and float(rows[-1]["z_true_m"]) > -0.05
+    assert float(ts[-1]) - crash_at < 15.0
 
 
 def test_lockstep_is_much_faster_than_real_time(tmp_path: Path) -> None:
