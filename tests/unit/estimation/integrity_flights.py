@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from flightstack.estimation.estimator import EVENT_INTEGRITY, EVENT_RESET
 from flightstack.mission.schema import load_mission
 from flightstack.runtime import build as build_mod
 from flightstack.runtime.backends import parse_backend_uri
@@ -24,16 +25,14 @@ from flightstack.runtime.run import fly_mission
 class IntegrityFlight:
     exit_code: int
     message: str
-    events: list[tuple[float, str, str]]
+    events: list[tuple[float, str, str]]  # the estimator's events, mission time
     peaks: dict[str, float]
     log_path: Path
-    takeoff_t_s: float  # flight-clock time of the take-off (mission time 0)
     touchdown_mission_s: float  # mission time the truth first touched the ground while landing
 
     def in_flight(self) -> list[tuple[float, str, str]]:
         """Events from take-off to the landing's touchdown."""
-        t1 = self.takeoff_t_s + self.touchdown_mission_s
-        return [e for e in self.events if self.takeoff_t_s <= e[0] <= t1]
+        return [e for e in self.events if 0.0 <= e[0] <= self.touchdown_mission_s]
 
 
 def fly(mission: Path, log_path: Path, *, mode: str | None = None, law: str | None = None, seed: int = 0,
@@ -72,8 +71,18 @@ def fly(mission: Path, log_path: Path, *, mode: str | None = None, law: str | No
     finally:
         build_mod.build_components = real  # type: ignore[assignment]
     est = built[0].estimator
-    return IntegrityFlight(res.exit_code, res.message, est.take_events(), est.integrity_peaks(), log_path,
-                           takeoff[0] if takeoff else math.inf, _touchdown(log_path))
+    t0 = takeoff[0] if takeoff else 0.0
+    # the runtime drains take_events() into LOG.events.csv (mission time); read both
+    events = [(t - t0, n, d) for t, n, d in est.take_events()]
+    ev_path = log_path.with_name(log_path.name + ".events.csv")
+    if ev_path.exists():
+        with ev_path.open() as f:
+            for row in csv.reader(f):
+                if len(row) >= 3 and row[1] in (EVENT_RESET, EVENT_INTEGRITY):
+                    events.append((float(row[0]), row[1], row[2]))
+    events.sort()
+    return IntegrityFlight(res.exit_code, res.message, events, est.integrity_peaks(), log_path,
+                           _touchdown(log_path))
 
 
 def _touchdown(log_path: Path) -> float:
