@@ -23,6 +23,12 @@ What it emulates (protocols.md A; codecs in :mod:`drivers.asctec_ll` / :mod:`dri
   SIGUSR1), and, when in charge, a pilot who holds the height and damps drift (on truth, like a
   person watching the vehicle), flying any scripted stick deflections on top. Its sticks are what
   RC_DATA reports.
+- Serial command timeout (the host stopped sending while it had control, in the air): the LL
+  hands the vehicle to the RC pilot. With a pilot script the pilot holds height as above; with
+  none (no pilot scripted, no switch ever moved) the emulated pilot lands it: level, heading
+  held, ``EMERGENCY_DESCENT_M_S`` down while damping drift, motors off ``EMERGENCY_MOTORS_OFF_S``
+  after touchdown; serial control is not accepted again until the motors are off (the pilot
+  has the vehicle). The report's ``auto_land`` lists ``[start, motors off]`` (monotonic s).
 - Link pacing: a pty ignores the baud rate, so bytes leave and are taken in no faster than the
   8N1 line rate (``baud / 10`` bytes/s, 16-byte FIFO bursts); the bandwidth limits are real.
 - With ``flow_url`` the simulated PX4FLOW goes out as MAVLink OPTICAL_FLOW_RAD + DISTANCE_SENSOR
@@ -446,6 +452,11 @@ class AsctecVehicle:
         self._pilot_iz = 0.0
         self._pilot_in_charge_thrust = False
         self._pilot = _Sticks()
+        # a pilot who lands the vehicle when it is handed over by a serial timeout, unless scripted
+        self._pilot_scripted = bool(self.script)
+        self._host_had_control = False
+        self._serial_timed_out = False
+        self._auto_land = False
 
         # LL state
         self.motors_on = False
@@ -495,6 +506,7 @@ class AsctecVehicle:
             "command_times_after_off": [],
             "first_command_after_on": [],
             "unplugged": False,
+            "auto_land": [],
         }
         self._t0_mono = time.monotonic()
         self._off_since_s: float | None = None
@@ -509,6 +521,7 @@ class AsctecVehicle:
         """Queue a pilot action (e.g. ``serial_enable_toggle`` from SIGUSR1)."""
         with self._lock:
             self._requests.append(action)
+            self._pilot_scripted = True  # someone is at the sticks
 
     # ------------------------------------------------------------------ lifecycle
     def open(self) -> str:
@@ -686,7 +699,7 @@ class AsctecVehicle:
 
     # ------------------------------------------------------------------ vehicle state
     def _serial_enabled(self) -> bool:
-        return self.serial_switch_on and self.rc_present and not self._emergency
+        return self.serial_switch_on and self.rc_present and not self._emergency and not self._auto_land
 
     def _flight_mode(self) -> int:
         fm = ll.FM_ATTITUDE_CONTROL
@@ -758,6 +771,7 @@ class AsctecVehicle:
                 self._port.close()
 
     def _set_switch(self, on: bool, now: float) -> None:
+        self._pilot_scripted = True  # a pilot moved the switch: someone is at the sticks
         if on == self.serial_switch_on:
             return
         was = self._serial_enabled()
@@ -798,7 +812,7 @@ class AsctecVehicle:
         roll_n, pitch_n, yaw_n, thr_n = self._pilot_sticks_script
         flying = self.motors_on and not tr.on_ground
         z, vz = tr.pos_ned_m[2], tr.vel_ned_m_s[2]
-        if self._emergency:
+        if self._emergency or self._auto_land:
             in_charge_thrust = True
             self._z_hold_m += EMERGENCY_DESCENT_M_S * dt
         if not in_charge_thrust or not flying:
@@ -838,11 +852,13 @@ class AsctecVehicle:
         """(command the LL takes from the serial side, whether it counts as 'serial active')."""
         if self.mode == "ll":
             c = self._serial_cmd
+            self._serial_timed_out = c is not None and now - self._serial_cmd_t_s > LL_CMD_HOLD_S
             if c is None or now - self._serial_cmd_t_s > LL_CMD_HOLD_S:
                 return None, False
             return c, bool(c.ctrl & ll.CTRL_ALL_AXES)
         # HL firmware: motor sequence first, then CONTROL_LL while valid
         valid = self._validity.tick(now)
+        self._serial_timed_out = not valid and self._axis_enable != 0
         seq = ll.CtrlInput(pitch=0, roll=0, yaw=ll.STICK_MAX_CMD, thrust=0, ctrl=ll.CTRL_YAW | ll.CTRL_THRUST)
         neutral = ll.CtrlInput(pitch=0, roll=0, yaw=0, thrust=0, ctrl=ll.CTRL_YAW | ll.CTRL_THRUST)
         if self._motor_state == 1:
@@ -872,6 +888,8 @@ class AsctecVehicle:
         self._pilot_step(dt, in_charge_thrust=not bits & ll.CTRL_THRUST)
         if active and enabled:
             self._serial_active_t_s = now
+            self._host_had_control = True
+        self._check_auto_land(now)
         pl = self._pilot
         s = serial if serial is not None else ll.RELEASE_ALL
         eff = _Sticks(
@@ -896,6 +914,28 @@ class AsctecVehicle:
             self._flow.emit(now, batch.flow, batch.range)
         elif self._flow is not None:
             self._flow.emit(now, [], [])
+
+    def _check_auto_land(self, now: float) -> None:
+        """Start the pilot-less landing on a serial command timeout in the air (see module doc);
+        end it when the motors are off."""
+        if not self.motors_on:
+            if self._auto_land:
+                self.rep["auto_land"][-1][1] = now + self._t0_mono
+            self._auto_land = False
+            self._host_had_control = False
+            return
+        if (
+            not self._auto_land
+            and not self._pilot_scripted
+            and not self._emergency
+            and self._host_had_control
+            and self._serial_timed_out
+            and not self.sim.on_ground
+        ):
+            self._auto_land = True
+            self._mark_off(now)
+            self.rep["auto_land"].append([now + self._t0_mono, None])
+            log.warning("serial command timeout in the air, no pilot scripted: landing")
 
     def _motor_toggle(self, eff: _Sticks, now: float) -> None:
         full = abs(eff.yaw) >= TOGGLE_YAW_MIN and eff.thrust <= TOGGLE_THRUST_MAX
@@ -926,7 +966,7 @@ class AsctecVehicle:
             self._yaw_sp = self._imu.yaw_rad if self._imu is not None else self.sim.truth().yaw_rad
 
     def _emergency_motors(self, now: float) -> None:
-        if not (self._emergency and self.motors_on):
+        if not ((self._emergency or self._auto_land) and self.motors_on):
             self._ground_since_s = None
             return
         if self.sim.on_ground:

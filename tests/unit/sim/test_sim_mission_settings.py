@@ -91,7 +91,9 @@ def test_fault_magnitudes_are_read_and_reach_the_simulator(tmp_path: Path) -> No
         ("{name: flood, start_s: 1}", "faults[0].name", "flood"),
     ],
 )
-def test_bad_fault_magnitudes_are_one_line_errors(tmp_path: Path, extra: str, where: str, problem: str) -> None:
+def test_bad_fault_magnitudes_are_one_line_errors(
+    tmp_path: Path, extra: str, where: str, problem: str
+) -> None:
     msg = _error(tmp_path, f"faults:\n  - {extra}\n")
     assert f"m.yaml:7: {where}: " in msg and problem in msg, msg
 
