@@ -16,7 +16,7 @@ The scripted safety pilot and injected faults (mission ``pilot:`` and ``faults:`
 the pilot publishes ``RcSample``s and, once control is released to it, flies the vehicle
 through the simulator's attitude controller from its sticks.
 
-The vehicle's own link-loss failsafe (like PX4's ``COM_OF_LOSS_T`` + ``NAV_DLL_ACT`` = land) also
+The vehicle's own link-loss failsafe (like PX4's ``COM_OF_LOSS_T`` + ``COM_OBL_RC_ACT`` = land) also
 lives here: once commands have flowed, ``link_loss_timeout_s`` without one while armed and not
 handed to the pilot starts the vehicle's own descent (``AUTO_LAND``: level, heading held,
 ``FAILSAFE_DESCENT_M_S`` down, on the plant's truth: it is the vehicle's autopilot, not the
