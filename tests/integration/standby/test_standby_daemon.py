@@ -154,8 +154,9 @@ def test_a_user_outside_the_group_is_refused(tmp_path: Path) -> None:
     os.chmod(sock_dir, 0o755)  # others may reach the socket file; its own mode decides
     d = Daemon(tmp_path, sock=os.path.join(sock_dir, "fs.sock"))
     try:
-        code = ("import json,socket;s=socket.socket(socket.AF_UNIX);"
-                f"s.connect({d.sock!r});s.sendall(b'{{\"cmd\":\"status\"}}\\n');print(s.recv(999).decode())")
+        # the daemon may answer a refused peer before it has read the request: read first
+        code = ("import socket;s=socket.socket(socket.AF_UNIX);"
+                f"s.connect({d.sock!r});print(s.recv(999).decode())")
         out = subprocess.run(["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups", sys.executable,
                               "-c", code], capture_output=True, text=True, timeout=20)
         # the socket's mode 0660 refuses the connection itself
@@ -163,6 +164,7 @@ def test_a_user_outside_the_group_is_refused(tmp_path: Path) -> None:
         os.chmod(d.sock, 0o666)  # past the file mode, the peer-credential check still refuses
         out = subprocess.run(["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups", sys.executable,
                               "-c", code], capture_output=True, text=True, timeout=20)
+        assert out.stdout.strip(), out.stderr
         ans = json.loads(out.stdout)
         assert ans["ok"] is False and "not in group" in ans["error"], out
         assert d.ask("status")["ok"]  # root still gets in
