@@ -80,6 +80,8 @@ LINK_LOSS_TIMEOUT_S = 1.0  # PX4 COM_OF_LOSS_T default (offboard signal lost -> 
 FAILSAFE_DESCENT_M_S = 0.5  # the vehicle's own descent on link loss (PX4 MPC_LAND_SPEED order)
 FAILSAFE_KP_N_S_PER_M = 3.0  # its vertical-speed loop (N per m/s)
 FAILSAFE_KI_N_PER_M = 4.0  # and the integrator that learns the hover thrust (N per m)
+MOTOR_CMD_HOLD_S = 0.1  # motor level: rotor commands this old -> the firmware holds it level itself
+FAILSAFE_RAMP_S = 1.0  # the descent speed setpoint ramps up over this long (no sag at the start)
 LAND_DETECT_S = 1.0  # ground contact this long -> landed (PX4 LNDMC_TRIG_TIME 1 s) -> disarm
 TAKEOFF_DETECT_S = 0.1  # off the ground this long -> in the air
 
@@ -181,6 +183,8 @@ class SimBackend:
         self._failsafe_yaw_rad = 0.0
         self._failsafe_trim_n = 0.0
         self._failsafe_t_s = 0.0
+        self._failsafe_start_s = 0.0
+        self._holding = False  # motor level: the firmware holds the vehicle level (commands stale)
         self._failsafe_events: list[tuple[float, str]] = []
         self._contact_since_s: float | None = 0.0
         self._airborne_since_s: float | None = None
@@ -414,38 +418,67 @@ class SimBackend:
 
     # ------------------------------------------------------------------ the vehicle's own failsafe
     def _vehicle_failsafe(self) -> None:
-        """Before each plant advance: start or fly the link-loss descent (see the module doc)."""
+        """Before each plant advance: start or fly the link-loss descent (see the module doc).
+
+        Motor level only: rotor speeds held without an attitude loop do not keep a vehicle
+        upright, so after ``MOTOR_CMD_HOLD_S`` without a rotor command the firmware's own attitude
+        loop holds it level at zero vertical speed (as the AscTec LL falls back to its attitude
+        controller) until commands return or the link-loss timeout starts the landing."""
         if not self._armed or self._released:
             self._failsafe = False
+            self._holding = False
             return
         t = self.sim.t_s
         if not self._failsafe:
             last = self._last_cmd_sim_s
-            if last is None or t - last <= self.link_loss_timeout_s:
+            idle = math.inf if last is None else t - last
+            if last is None or idle <= self.link_loss_timeout_s:
+                hold = (
+                    self.command_level is CommandLevel.MOTOR
+                    and idle > MOTOR_CMD_HOLD_S
+                    and not self.sim.on_ground
+                )
+                if not hold:
+                    self._holding = False
+                    return
+                if not self._holding:
+                    self._holding = True
+                    self._start_own_flight(t)
+                self._fly_own(t, 0.0)
                 return
+            assert last is not None
             self._failsafe = True
             self._script_changed = True
-            truth = self.sim.truth()
-            self._failsafe_yaw_rad = truth.yaw_rad
-            self._failsafe_t_s = t
-            # a learned hover thrust, in the nominal newtons the firmware takes (PX4's hover
-            # thrust estimate): the true thrust now scaled by nominal / true thrust constant
-            kf_ratio = self.config.mismatch.thrust_coeff_scale
-            thrust_now = self.sim.total_thrust_n / kf_ratio
-            self._failsafe_trim_n = (
-                thrust_now if thrust_now > 0.2 * self._hover_thrust_n else self._hover_thrust_n
-            )
+            if not self._holding:
+                self._start_own_flight(t)
+            self._holding = False
+            self._failsafe_start_s = t
             what = "landed: disarming" if self.sim.on_ground else "descending"
             self._failsafe_events.append(
                 (t, f"link-loss failsafe: no command for {t - last:.2f} s, AUTO_LAND ({what})")
             )
+        ramp = min(1.0, (t - self._failsafe_start_s) / FAILSAFE_RAMP_S)
+        self._fly_own(t, FAILSAFE_DESCENT_M_S * ramp)
+
+    def _start_own_flight(self, t: float) -> None:
+        self._failsafe_yaw_rad = self.sim.truth().yaw_rad
+        self._failsafe_t_s = t
+        # a learned hover thrust, in the nominal newtons the firmware takes (PX4's hover thrust
+        # estimate): the true thrust now scaled by nominal / true thrust constant
+        thrust_now = self.sim.total_thrust_n / self.config.mismatch.thrust_coeff_scale
+        self._failsafe_trim_n = (
+            thrust_now if thrust_now > 0.2 * self._hover_thrust_n else self._hover_thrust_n
+        )
+
+    def _fly_own(self, t: float, vz_sp_m_s: float) -> None:
+        """The vehicle's own flight: level, heading held, a PI on its vertical speed (NED, + down)."""
         truth = self.sim.truth()
         dt = min(max(t - self._failsafe_t_s, 0.0), 0.05)
         self._failsafe_t_s = t
         if truth.on_ground:
             thrust = 0.0  # on the ground: idle until the land detector disarms
         else:
-            err = truth.vel_ned_m_s[2] - FAILSAFE_DESCENT_M_S  # NED: + = sinking faster than wanted
+            err = truth.vel_ned_m_s[2] - vz_sp_m_s  # + = sinking faster than wanted
             self._failsafe_trim_n += FAILSAFE_KI_N_PER_M * err * dt
             thrust = max(0.0, self._failsafe_trim_n + FAILSAFE_KP_N_S_PER_M * err)
         self.sim.command_attitude(0.0, 0.0, self._failsafe_yaw_rad, thrust, 0.0)
