@@ -463,12 +463,10 @@ class SimBackend:
     def _start_own_flight(self, t: float) -> None:
         self._failsafe_yaw_rad = self.sim.truth().yaw_rad
         self._failsafe_t_s = t
-        # a learned hover thrust, in the nominal newtons the firmware takes (PX4's hover thrust
-        # estimate): the true thrust now scaled by nominal / true thrust constant
-        thrust_now = self.sim.total_thrust_n / self.config.mismatch.thrust_coeff_scale
-        self._failsafe_trim_n = (
-            thrust_now if thrust_now > 0.2 * self._hover_thrust_n else self._hover_thrust_n
-        )
+        # the vehicle's learned hover thrust (PX4's hover thrust estimate), in the nominal newtons
+        # its firmware takes: the command whose rotor speeds carry the plant now
+        w_hover = self.sim.hover_rotor_speed_rad_s()
+        self._failsafe_trim_n = 4.0 * self.config.vehicle.thrust_coeff_n_s2 * w_hover * w_hover
 
     def _fly_own(self, t: float, vz_sp_m_s: float) -> None:
         """The vehicle's own flight: level, heading held, a PI on its vertical speed (NED, + down)."""

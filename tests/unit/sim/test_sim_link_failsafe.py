@@ -184,3 +184,37 @@ def test_on_the_ground_a_silent_link_disarms() -> None:
 def test_timeout_is_validated() -> None:
     with pytest.raises(ValueError, match="link_loss_timeout_s"):
         SimBackend(default_sim_config(), link_loss_timeout_s=0.0)
+
+
+def test_motor_level_gap_is_held_level_by_the_firmware() -> None:
+    """Rotor commands stop (shorter than the link-loss timeout) right after a sinking command:
+    after 0.1 s the firmware holds the vehicle level at zero vertical speed instead of flying the
+    stale rotor speeds down; no failsafe, and the next command takes over again."""
+    b = SimBackend(default_sim_config(), seed=8, command_level=CommandLevel.MOTOR)
+
+    async def body() -> tuple[float, float, float]:
+        runner = asyncio.ensure_future(b.run())
+        await b.connect()
+        await b.arm()
+        loop = asyncio.get_running_loop()
+        w = b.sim.hover_rotor_speed_rad_s()
+        b.sim.set_state((0.0, 0.0, -1.0), rotor_speed_rad_s=(w, w, w, w))
+        await b.send_motors(MotorCommand(loop.time(), (0.93 * w,) * 4))  # sinking, then silence
+        await asyncio.sleep(0.9)
+        truth = b.truth()
+        assert truth is not None
+        held = (truth.vel_ned_m_s[2], truth.pos_ned_m[2])
+        await b.send_motors(MotorCommand(loop.time(), (1.2 * w,) * 4))
+        await asyncio.sleep(0.2)
+        truth = b.truth()
+        assert truth is not None
+        await b.close()
+        runner.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await runner
+        return held[0], held[1], truth.vel_ned_m_s[2]
+
+    vz_held, z_held, vz_after = _run(body())
+    assert abs(vz_held) < 0.1 and z_held == pytest.approx(-1.0, abs=0.1)
+    assert b.failsafe_events == () and b.sim.armed
+    assert vz_after < -0.3  # the stack's (climbing) command flies again
