@@ -254,6 +254,32 @@ def bench_rotorpy(quick: bool) -> dict[str, Any] | None:
     return {"rtf": _med(rtfs), "rmse_m": runs[-1]["rmse_m"] if runs[-1] else None}
 
 
+def bench_sweep(quick: bool) -> dict[str, Any]:
+    """Campaign throughput: the smoke campaign's first flights on a Dask LocalCluster of 1 and of
+    2 workers (each flight the real runtime in lockstep). ``flights_per_core_hour`` is the
+    1-worker rate; ``scaling_1_to_2`` is the 2-worker rate over twice the 1-worker rate."""
+    import tempfile
+
+    from flightstack.sweep.campaign import load_campaign
+    from flightstack.sweep.runners import run_campaign
+
+    root = Path(__file__).resolve().parents[1]
+    c = load_campaign(root / "missions" / "campaigns" / "smoke.yaml")
+    n = 8 if quick else 24
+    rate: dict[int, float] = {}
+    for workers in (1, 2):
+        with tempfile.TemporaryDirectory(prefix="fs-bench-sweep-") as td:
+            t0 = time.perf_counter()
+            run_campaign(c, Path(td) / "c", workers=workers, executor="dask", progress=False, limit=n)
+            rate[workers] = n / (time.perf_counter() - t0) * 3600.0  # cluster start-up included
+    return {
+        "flights": n,
+        "flights_per_core_hour": rate[1],
+        "flights_per_hour_2_workers": rate[2],
+        "scaling_1_to_2": rate[2] / (2.0 * rate[1]),
+    }
+
+
 # ----------------------------------------------------------------------------- main
 
 
@@ -286,6 +312,7 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
     mem = part("memory", lambda: bench_memory(quick))
     px4 = part("px4", lambda: bench_px4(quick))
     asc = part("asctec", lambda: bench_asctec(quick))
+    sw = part("sweep", lambda: bench_sweep(quick))
 
     cl_rtf = cl[0]["median"] if cl else None
     rp_rtf = rp["rtf"]["median"] if rp else None
@@ -305,7 +332,10 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
             "log_bytes_per_min": mem["log_bytes_per_min"]
             if mem
             else (cl[1]["log_bytes_per_min"] if cl else None),
+            "sweep_flights_per_core_hour": sw["flights_per_core_hour"] if sw else None,
+            "sweep_scaling_1_to_2": sw["scaling_1_to_2"] if sw else None,
             "details": {
+                "sweep": sw,
                 "cascade_tick_us": cas,
                 "estimator_update_us": est,
                 "plant_rtf": plant,
