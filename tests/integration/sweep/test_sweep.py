@@ -147,7 +147,9 @@ def test_killing_a_worker_process_mid_campaign_from_outside(tmp_path: Path) -> N
             journal = out / "rows.jsonl"
             if journal.exists() and journal.read_text().count("\n") >= 1:
                 # the pool's workers (not the resource tracker); both, so a busy one is hit
-                victims = [k for k in psutil.Process(p.pid).children() if "spawn_main" in " ".join(k.cmdline())]
+                victims = [
+                    k for k in psutil.Process(p.pid).children() if "spawn_main" in " ".join(k.cmdline())
+                ]
             time.sleep(0.05)
         assert victims, "no worker process found"
         for v in victims:

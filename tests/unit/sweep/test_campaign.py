@@ -28,19 +28,52 @@ def _write(tmp_path: Path, body: str) -> Path:
 
 
 BAD = [
-    ("unknown distribution", "samples: 4\nparameters:\n  mass_frac: {gaussian: [0, 1]}\n", ":5: parameters.mass_frac.gaussian: unknown distribution 'gaussian'"),
-    ("negative sample count", "samples: -5\nparameters:\n  mass_frac: {uniform: [0, 0.1]}\n", ":3: samples: samples must be a positive integer"),
-    ("parameter that does not exist", "samples: 4\nparameters:\n  mass_fraction: {uniform: [0, 0.1]}\n", "unknown parameter 'mass_fraction'; did you mean 'mass_frac'?"),
-    ("simulator field that does not exist", "samples: 4\nparameters:\n  simconfig.vehicle.cog_offset_m: {uniform: [0, 0.01]}\n", "the simulator has no setting SimConfig.vehicle.cog_offset_m"),
-    ("10^9-flight grid", "parameters:\n" + "".join(f"  mission.seed_{i}: {{grid: [{', '.join(str(k) for k in range(10))}]}}\n" for i in range(9)), "multiplies out to 1,000,000,000 flights"),
-    ("uniform bounds reversed", "samples: 4\nparameters:\n  mass_frac: {uniform: [0.1, 0.0]}\n", "high (0) must be above low (0.1)"),
+    (
+        "unknown distribution",
+        "samples: 4\nparameters:\n  mass_frac: {gaussian: [0, 1]}\n",
+        ":5: parameters.mass_frac.gaussian: unknown distribution 'gaussian'",
+    ),
+    (
+        "negative sample count",
+        "samples: -5\nparameters:\n  mass_frac: {uniform: [0, 0.1]}\n",
+        ":3: samples: samples must be a positive integer",
+    ),
+    (
+        "parameter that does not exist",
+        "samples: 4\nparameters:\n  mass_fraction: {uniform: [0, 0.1]}\n",
+        "unknown parameter 'mass_fraction'; did you mean 'mass_frac'?",
+    ),
+    (
+        "simulator field that does not exist",
+        "samples: 4\nparameters:\n  simconfig.vehicle.cog_offset_m: {uniform: [0, 0.01]}\n",
+        "the simulator has no setting SimConfig.vehicle.cog_offset_m",
+    ),
+    (
+        "10^9-flight grid",
+        "parameters:\n"
+        + "".join(
+            f"  mission.seed_{i}: {{grid: [{', '.join(str(k) for k in range(10))}]}}\n" for i in range(9)
+        ),
+        "multiplies out to 1,000,000,000 flights",
+    ),
+    (
+        "uniform bounds reversed",
+        "samples: 4\nparameters:\n  mass_frac: {uniform: [0.1, 0.0]}\n",
+        "high (0) must be above low (0.1)",
+    ),
     ("samples missing", "parameters:\n  mass_frac: {uniform: [0, 0.1]}\n", "missing: samples"),
-    ("out-of-range sample", "samples: 4\nparameters:\n  mass_frac: {uniform: [0.5, 0.9]}\n", "sim.mismatch.mass_frac"),
+    (
+        "out-of-range sample",
+        "samples: 4\nparameters:\n  mass_frac: {uniform: [0.5, 0.9]}\n",
+        "sim.mismatch.mass_frac",
+    ),
 ]
 
 
 @pytest.mark.parametrize(("what", "body", "expect"), BAD, ids=[b[0] for b in BAD])
-def test_bad_campaign_is_one_line_exit_2_before_flying(tmp_path: Path, what: str, body: str, expect: str) -> None:
+def test_bad_campaign_is_one_line_exit_2_before_flying(
+    tmp_path: Path, what: str, body: str, expect: str
+) -> None:
     p = _write(tmp_path, body)
     out_dir = tmp_path / "out"
     r = subprocess.run(
@@ -61,11 +94,20 @@ def test_smoke_and_robustness_campaigns_are_valid_and_sized() -> None:
     robust = load_campaign(ROBUST)
     assert robust.total >= 2000
     names = set(robust.param_names)
-    assert {"mass_frac", "inertia_frac", "thrust_constant_frac", "estimator", "position_law", "fault"} <= names
+    assert {
+        "mass_frac",
+        "inertia_frac",
+        "thrust_constant_frac",
+        "estimator",
+        "position_law",
+        "fault",
+    } <= names
     # the literature spread: mass 0.50-0.72 kg on the 0.675 kg nominal, inertia and k_F +-40 %
     d = {x.name: x for x in robust.distributions}
     lo, hi = d["mass_frac"].args
-    assert 0.675 * (1 + lo) == pytest.approx(0.50, abs=0.005) and 0.675 * (1 + hi) == pytest.approx(0.72, abs=0.005)
+    assert 0.675 * (1 + lo) == pytest.approx(0.50, abs=0.005) and 0.675 * (1 + hi) == pytest.approx(
+        0.72, abs=0.005
+    )
     assert d["inertia_frac"].args == (-0.4, 0.4) and d["thrust_constant_frac"].args == (-0.4, 0.4)
     from flightstack.mission.spec import FAULT_NAMES
 
@@ -118,7 +160,10 @@ def test_sample_mission_carries_the_parameters_through_the_loader() -> None:
     f = [x for x in spec.faults if x.name == "flow_loss"][-1]
     assert f.start_s == pytest.approx(s.params["fault_start_s"])
     assert f.end_s - f.start_s == pytest.approx(s.params["fault_duration_s"])
-    assert dict(s.sim_overrides) == {"motor_tau_frac": s.params["motor_tau_frac"], "sensor_noise_scale": s.params["sensor_noise_scale"]}
+    assert dict(s.sim_overrides) == {
+        "motor_tau_frac": s.params["motor_tau_frac"],
+        "sensor_noise_scale": s.params["sensor_noise_scale"],
+    }
 
 
 def test_sim_overrides_replace_the_simconfig_fields() -> None:
