@@ -189,7 +189,7 @@ class EstimatorParams:
     range_stale_s: float = 0.2
     imu_stale_s: float = 0.05
     flow_timeout_s: float = 0.5
-    range_timeout_s: float = 0.5
+    range_timeout_s: float = 0.3  # 3 readings of the 10 Hz sonar: a frozen height is flown meanwhile
     imu_timeout_s: float = 0.1
     range_min_m: float = 0.3
     range_max_m: float = 5.0

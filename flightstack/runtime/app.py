@@ -93,6 +93,15 @@ DISARM_WAIT_S = 15.0
 #: while waiting to disarm on the ground: thrust ramped down at this fraction of hover per second
 #: to this fraction of hover (never before the land detector says landed)
 TOUCHDOWN_RAMP_FRAC_S = 1.0
+#: the hover-thrust estimator learns from this long after the land detector said airborne [s]
+HOVER_LEARN_AFTER_S = 0.3
+#: identical consecutive IMU samples that mark the IMU as frozen
+IMU_FROZEN_REPEATS = 5
+#: the blind descent integrates only IMU samples at most this old [s]
+BLIND_IMU_FRESH_S = 0.05
+#: an IMU sample older than this (5 attitude periods) is no feedback: the attitude loop stops
+#: correcting (torque-free rotor speeds at the commanded thrust) until samples return
+IMU_HOLD_AGE_S = 0.01
 TOUCHDOWN_IDLE_FRAC = 0.1
 
 
@@ -216,6 +225,9 @@ class Flight:
         self._fresh_range = False
         self._manual_fallback = bool(getattr(components.supervisor_params, "manual_fallback", True))
         self._disarm_refusals = 0
+        self._imu_key: tuple[float, ...] = ()
+        self._imu_changed_s = -math.inf
+        self._imu_repeats = 0
         self._att_restarts = 0
         self._have_sonar = False
         self._sonar_rose = False
@@ -405,6 +417,29 @@ class Flight:
         self._imu_seq = imu_box.seq
         if imu is None:
             return
+        # a real IMU never repeats a sample exactly: repeats are a frozen sensor, and its age is
+        # counted from the last sample that changed (the supervisor's imu_stale, the attitude
+        # loop's hold and the blind descent all use it)
+        key = (
+            imu.rate_x_rad_s,
+            imu.rate_y_rad_s,
+            imu.rate_z_rad_s,
+            imu.acc_x_m_s2,
+            imu.acc_y_m_s2,
+            imu.acc_z_m_s2,
+        )
+        if key != self._imu_key:
+            self._imu_key = key
+            self._imu_changed_s = imu.timestamp_s
+            self._imu_repeats = 0
+        else:
+            self._imu_repeats += 1
+            if self._imu_repeats == IMU_FROZEN_REPEATS:
+                self.event(
+                    self._t_rel(),
+                    "imu_frozen",
+                    f"{IMU_FROZEN_REPEATS} identical IMU samples: treated as stale",
+                )
         est = self.c.estimator
         flow_src = self.flow_source if self.flow_source is not None else b
         t = imu.timestamp_s
@@ -581,6 +616,7 @@ class Flight:
         while True:
             if await self._try_disarm():
                 self.outcome.safe_actions.append("disarm_on_ground")
+                self._safe_row()
                 return True
             refusals += 1
             if self.now() > deadline:
@@ -642,6 +678,21 @@ class Flight:
         except (TimeoutError, BackendError, OSError) as exc:
             self.event(self._t_rel(), "safe_path", f"hand-over incomplete: {type(exc).__name__}: {exc}")
         self._set_mode_direct("manual", f"safe path: {reason}")
+        self._safe_row()
+
+    def _safe_row(self) -> None:
+        """A log row for the state the safe path left (so the log ends with it)."""
+        try:
+            now = self.now()
+        except RuntimeError:
+            return
+        if math.isnan(self._t0_s):
+            return
+        mt = round(now - self._t0_s, 9)
+        if self.pos_stats.ticks and mt <= round(self.pos_stats.last_tick_s - self._t0_s, 9):
+            mt = round(self.pos_stats.last_tick_s - self._t0_s + 1.0 / POSITION_RATE_HZ, 9)
+        est = self.c.estimator.estimate(now)
+        self._log_row(mt, self._last_ref, est, self.backend.truth(), math.nan, math.nan, _NAN3, False)
 
     async def _watch_vehicle_landing(self, reason: str) -> None:
         """The link is lost: the stack cannot command. On the simulator keep the log running
@@ -666,6 +717,7 @@ class Flight:
             if not self._vehicle_armed():
                 self.event(mt, "safe_path", "the vehicle landed and disarmed itself")
                 self._set_mode_direct("disarmed", "vehicle disarmed itself")
+                self._safe_row()
                 return
         self.event(self._t_rel(), "safe_path", f"vehicle still armed after {LINK_LOSS_WATCH_S:g} s")
 
@@ -707,7 +759,9 @@ class Flight:
                 self._estimator_feed()
             est = self.c.estimator.estimate(now)
             self._land_update(now, mt, est)
-            if self.land.state is LandState.LANDED:
+            if self.land.state is LandState.LANDED and (
+                self.land.ever_airborne or self.land.on_ground_confirmed(now)
+            ):
                 self.event(mt, "safe_path", "blind descent landed")
                 if await self._disarm_on_ground("blind descent landed"):
                     self._log_row(mt, self._last_ref, est, b.truth(), math.nan, math.nan, _NAN3, False)
@@ -727,18 +781,23 @@ class Flight:
                 await self._hand_over(f"blind descent not landed within {SAFE_DESCENT_TIMEOUT_S:g} s")
                 return
 
-    async def _fly_blind(self, now: float) -> None:
+    async def _fly_blind(self, now: float) -> Any:
         """One blind-descent command: level, yaw held, thrust shaped (never zero)."""
         b = self.backend
         fs = self.flow_source if self.flow_source is not None else b
         rng = fs.range.get()
-        cmd = self.blind.step(now, b.imu.get(), rng, self._fresh_range, self.hover.value_n)
+        imu = b.imu.get()
+        imu_fresh = imu is not None and now - self._imu_changed_s <= BLIND_IMU_FRESH_S
+        cmd = self.blind.step(now, imu, rng, self._fresh_range, self.hover.value_n, imu_fresh)
         self._thrust_n = cmd.thrust_n
         self.c.estimator.on_thrust(now, cmd.thrust_n, self.c.mass_kg)
         if b.command_level is CommandLevel.MOTOR:
-            self._mailbox.value = (now, 0.0, 0.0, cmd.yaw_rad, cmd.thrust_n)
+            self._mailbox.value = (now, cmd.roll_rad, cmd.pitch_rad, cmd.yaw_rad, cmd.thrust_n)
         else:
-            await b.send_attitude(AttitudeThrustCommand(now, 0.0, 0.0, cmd.yaw_rad, cmd.thrust_n))
+            await b.send_attitude(
+                AttitudeThrustCommand(now, cmd.roll_rad, cmd.pitch_rad, cmd.yaw_rad, cmd.thrust_n)
+            )
+        return cmd
 
     def _height_hint(self) -> float | None:
         """Best guess of the height above the floor for bounding a blind descent: the sonar while
@@ -767,7 +826,7 @@ class Flight:
         link = b.link.get()
         st = self.land.update(
             now,
-            imu=imu,
+            imu=imu if now - self._imu_changed_s <= BLIND_IMU_FRESH_S else None,
             thrust_n=thrust,
             hover_thrust_n=self.hover.value_n,
             vz_m_s=est.vz_m_s if trusted else None,
@@ -779,13 +838,24 @@ class Flight:
         if st.state is not self._land_state:
             self.event(mt, "land_detector", f"{self._land_state.value}->{st.state.value}: {st.detail}")
             self._land_state = st.state
+        imu_fresh = now - self._imu_changed_s <= BLIND_IMU_FRESH_S
         if imu is not None:
-            # learn the hover thrust airborne and clear of the ground (the sonar above its
-            # minimum where there is one: in ground contact the floor carries part of the weight)
-            if st.airborne and math.isfinite(thrust) and (st.sonar_up or not self._have_sonar):
+            # learn the hover thrust airborne, clear of the ground (not in the sonar's dead zone:
+            # in ground contact the floor carries part of the weight) and only on fresh samples
+            # (a stale accelerometer would feed the thrust back to itself)
+            in_dead_zone = (
+                self._mode == "land"
+                and fresh
+                and rng is not None
+                and rng.distance_m <= rng.min_distance_m + 0.05
+            )
+            since = self.land.airborne_since_s
+            settled = since is not None and now - since >= HOVER_LEARN_AFTER_S
+            if st.airborne and settled and math.isfinite(thrust) and imu_fresh and not in_dead_zone:
                 self.hover.update(now, thrust, imu)
             if not self.blind.active:
                 self.blind.observe(imu)
+                self.blind.track(now, imu, rng, fresh, imu_fresh)
 
     def _engage(self, est: StateEstimate) -> None:
         """Bumpless: controllers start from the current attitude and thrust."""
@@ -856,6 +926,11 @@ class Flight:
         if box is None or imu is None:
             return None
         _, roll_r, pitch_r, yaw_r, thrust = box
+        if now_s - self._imu_changed_s > IMU_HOLD_AGE_S:
+            # no attitude feedback: a controller fed a frozen attitude winds up and flips the
+            # vehicle; equal torque-free rotor speeds at the commanded thrust keep it as it is
+            self._last_tau = (0.0, 0.0, 0.0)
+            return MotorCommand(now_s, self.c.mixer.mix_full(thrust, 0.0, 0.0, 0.0).rotor_speed_rad_s)
         out = self.c.attitude.step(
             roll_r,
             pitch_r,
@@ -950,7 +1025,21 @@ class Flight:
             est = c.estimator.estimate(now)
             decision = c.supervisor_update(self._supervisor_inputs(now, est))
             self._apply_decision(mt, decision)
-            await self._set_autonomy(bool(decision.autonomous) and self._autonomous_allowed(), mt, est)
+            autonomous = bool(decision.autonomous) and self._autonomous_allowed()
+            await self._set_autonomy(autonomous, mt, est)
+            if autonomous and getattr(decision, "blind", False):
+                # the position loop is stalled and nobody else can fly: the last setpoint is
+                # stale, so the watchdog flies the blind descent until the loop returns or the
+                # flight ends
+                self._land_update(now, mt, est)
+                if not self.blind.active:
+                    self.blind.start(now, self.backend.imu.get(), None, self._height_hint())
+                    self._phase = "blind_descent"
+                    self.event(mt, "blind_descent", f"start (watchdog): {decision.reason}")
+                    if "blind_descent" not in self.outcome.safe_actions:
+                        self.outcome.safe_actions.append("blind_descent")
+                with contextlib.suppress(BackendError):
+                    await self._fly_blind(now)
 
     async def _set_autonomy(self, autonomous: bool, mt: float, est: StateEstimate) -> None:
         """Hand control to the pilot at once, or take it back bumplessly (after the gate)."""
@@ -988,7 +1077,8 @@ class Flight:
             estimate=est,
             flow_age_s=(now_s - flow.timestamp_s) if flow else math.inf,
             range_age_s=(now_s - rng.timestamp_s) if rng else math.inf,
-            imu_age_s=(now_s - imu.timestamp_s) if imu else math.inf,
+            # from the last sample that changed: a frozen IMU repeating itself is a stale one
+            imu_age_s=(now_s - self._imu_changed_s) if imu else math.inf,
             flow_quality=flow.quality if flow else 0,
             link=b.link.get(),
             rc=b.rc.get(),
@@ -1096,17 +1186,10 @@ class Flight:
             # ---- take-off confirmation and touchdown: the land detector decides
             if await self._takeoff_check(now, mt, mode):
                 continue
-            if (
-                self.land.state is LandState.LANDED
-                and self.land.ever_airborne
-                and mode
-                in (
-                    "takeoff",
-                    "mission",
-                    "hold",
-                    "land",
-                )
-            ):
+            landed = self.land.state is LandState.LANDED and (
+                self.land.ever_airborne or (blind and self.land.on_ground_confirmed(now))
+            )
+            if landed and mode in ("takeoff", "mission", "hold", "land"):
                 self._touchdown(now, mt, mode, est)
                 await self._disarm_tick(now, mt, est, truth)
                 continue
@@ -1139,8 +1222,8 @@ class Flight:
             ude = (math.nan, math.nan, math.nan)
             out = None
             if autonomous and not self._done and blind:
-                await self._fly_blind(now)
-                roll_ref, pitch_ref = 0.0, 0.0
+                bc = await self._fly_blind(now)
+                roll_ref, pitch_ref = bc.roll_rad, bc.pitch_rad
             elif autonomous and not self._done:
                 try:
                     out = c.position.step(ref, est)
@@ -1159,6 +1242,7 @@ class Flight:
                 )
                 yaw_ref = out.yaw_ref_rad
                 self._thrust_n = out.thrust_n
+                self.blind.observe_command(now, out.roll_ref_rad, out.pitch_ref_rad)
                 ude = (out.ude_x_m_s2, out.ude_y_m_s2, out.ude_z_m_s2)
                 c.estimator.on_thrust(now, out.thrust_n, c.mass_kg)
                 if level_motor:

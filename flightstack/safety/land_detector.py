@@ -92,7 +92,7 @@ class LandDetectorParams:
     #: low-pass time constant of the reaction and variance signals [s]
     filter_tau_s: float = 0.08
     #: hover-thrust estimator time constant [s] and its bounds (x nominal)
-    hover_tau_s: float = 1.5
+    hover_tau_s: float = 0.7
     hover_min_frac: float = 0.5
     hover_max_frac: float = 2.0
 
@@ -174,6 +174,9 @@ class LandDetector:
         self._acc_var = 0.0
         self._z0_m: float | None = None
         self.ever_airborne = False
+        #: since when the maybe-landed conditions have held, whatever the state (a vehicle that
+        #: never took off is "landed" from the start; this is the fresh evidence that it is)
+        self.ground_evidence_since_s: float | None = None
         self.airborne_since_s: float | None = None
         self.landed_since_s: float | None = 0.0
         self._status = LandStatus(LandState.LANDED, "initial", 0.0, False)
@@ -181,6 +184,14 @@ class LandDetector:
     @property
     def status(self) -> LandStatus:
         return self._status
+
+    def on_ground_confirmed(self, t_s: float) -> bool:
+        """Landed with fresh evidence: the maybe-landed conditions held for the whole landed
+        hysteresis just now (for a vehicle that never took off, where ``landed`` is only the
+        initial state)."""
+        since = self.ground_evidence_since_s
+        need = self.p.ground_contact_s + self.p.maybe_landed_s + self.p.landed_s
+        return self.state is LandState.LANDED and since is not None and t_s - since >= need
 
     def reset_landed(self, t_s: float) -> None:
         """The vehicle is known to be on the ground (disarmed, or a new flight)."""
@@ -292,6 +303,11 @@ class LandDetector:
                 self._gc_since = t_s
         else:
             self._gc_since = None
+        if ml:
+            if self.ground_evidence_since_s is None:
+                self.ground_evidence_since_s = t_s
+        else:
+            self.ground_evidence_since_s = None
         if ml and self._gc_since is not None and t_s - self._gc_since >= p.ground_contact_s:
             if self._ml_since is None:
                 self._ml_since = t_s

@@ -107,7 +107,8 @@ class SupervisorParams:
     fence_land_after_s: float = 10.0
 
     # --- trust in the estimate (rules estimate_untrusted, speed_exceeded: blind descent, latched)
-    untrusted_set_s: float = 0.3
+    #: short: the estimator already waited for its own timeouts before saying so
+    untrusted_set_s: float = 0.1
     #: estimated horizontal / vertical speed limits [m/s]: the mission's fastest segment plus a
     #: margin (runtime/build.py sets them from the mission)
     max_speed_m_s: float = 4.0
