@@ -18,10 +18,14 @@ class CommandLevel(enum.Enum):
     """What a backend takes from the stack.
 
     MOTOR: rotor speeds, so our UDE attitude loop and mixer run on the companion.
+    TORQUE: collective thrust + body torques, so our UDE attitude loop runs on the companion and
+    the vehicle's own control allocation turns them into rotor commands (PX4 offboard
+    thrust-and-torque).
     ATTITUDE: roll/pitch/yaw + thrust setpoints, so the vehicle's own attitude loop is inner.
     """
 
     MOTOR = "motor"
+    TORQUE = "torque"
     ATTITUDE = "attitude"
 
 
@@ -154,6 +158,18 @@ class MotorCommand:
 
     timestamp_s: float
     rotor_speed_rad_s: tuple[float, float, float, float]
+
+
+@dataclass(frozen=True, slots=True)
+class ThrustTorqueCommand:
+    """Collective thrust [N] (along body -z) and body torques [N m] (FRD) for a vehicle-side
+    control allocator (``CommandLevel.TORQUE``)."""
+
+    timestamp_s: float
+    thrust_n: float
+    tau_roll_nm: float
+    tau_pitch_nm: float
+    tau_yaw_nm: float
 
 
 @dataclass(frozen=True, slots=True)

@@ -52,6 +52,7 @@ from flightstack.core.types import (
     MotorCommand,
     Reference,
     StateEstimate,
+    ThrustTorqueCommand,
 )
 from flightstack.log.columns import EXTRA_COLUMNS, REQUIRED_COLUMNS, TRUTH_COLUMNS
 from flightstack.runtime.attitude_thread import RealtimeLoopThread
@@ -195,7 +196,9 @@ class Flight:
             or len(log_writer.columns) != expected
         ):
             raise RuntimeError("flight log columns do not match the runtime's row layout")
-        self._att_used = backend.command_level is CommandLevel.MOTOR
+        # our attitude loop runs for motor- and torque-level backends
+        self._att_used = backend.command_level in (CommandLevel.MOTOR, CommandLevel.TORQUE)
+        self._torque_level = backend.command_level is CommandLevel.TORQUE
         # lockstep + motor level: once the 500 Hz attitude task runs, it feeds the estimator and
         # paces the simulator itself (see _attitude_loop)
         self._estimator_inline = False
@@ -226,6 +229,7 @@ class Flight:
         self._manual_fallback = bool(getattr(components.supervisor_params, "manual_fallback", True))
         self._disarm_refusals = 0
         self._imu_key: tuple[float, ...] = ()
+        self._tau_injected = (0.0, 0.0, 0.0)
         self._imu_changed_s = -math.inf
         self._imu_repeats = 0
         self._att_restarts = 0
@@ -511,7 +515,7 @@ class Flight:
         if self.max_duration_s is not None:
             deadline_total = min(deadline_total, self.max_duration_s)
         self._deadline_total_s = deadline_total
-        if b.command_level is CommandLevel.MOTOR:
+        if self._att_used:
             if self.realtime:
                 self._att_thread = RealtimeLoopThread(
                     "attitude", 1.0 / ATTITUDE_RATE_HZ, self._attitude_step_threadsafe, self.att_stats
@@ -735,11 +739,7 @@ class Flight:
             self.blind.start(loop.time(), b.imu.get(), None, self._height_hint())
         self._phase = "blind_descent"
         self._autonomous = True
-        if (
-            b.command_level is CommandLevel.MOTOR
-            and not self.realtime
-            and (self._att_task is None or self._att_task.done())
-        ):
+        if self._att_used and not self.realtime and (self._att_task is None or self._att_task.done()):
             if self._att_dead and self._att_restarts >= 1:
                 await self._hand_over(f"{reason}; the attitude loop cannot run")
                 return
@@ -768,7 +768,7 @@ class Flight:
                     return
                 await self._hand_over("blind descent landed; disarm not confirmed")
                 return
-            if self._att_dead and b.command_level is CommandLevel.MOTOR:
+            if self._att_dead and self._att_used:
                 await self._hand_over(f"{reason}; the attitude loop failed during the descent")
                 return
             try:
@@ -791,7 +791,7 @@ class Flight:
         cmd = self.blind.step(now, imu, rng, self._fresh_range, self.hover.value_n, imu_fresh)
         self._thrust_n = cmd.thrust_n
         self.c.estimator.on_thrust(now, cmd.thrust_n, self.c.mass_kg)
-        if b.command_level is CommandLevel.MOTOR:
+        if self._att_used:
             self._mailbox.value = (now, cmd.roll_rad, cmd.pitch_rad, cmd.yaw_rad, cmd.thrust_n)
         else:
             await b.send_attitude(
@@ -873,7 +873,9 @@ class Flight:
         if hasattr(self.backend, "lockstep_pacing"):
             self.backend.lockstep_pacing = False
         clock = getattr(loop, "lockstep_clock", None)
-        send_nowait = getattr(self.backend, "send_motors_nowait", None)
+        send_nowait = getattr(
+            self.backend, "send_thrust_torque_nowait" if self._torque_level else "send_motors_nowait", None
+        )
         if clock is not None and send_nowait is not None:
             await self._attitude_lockstep(clock, period, send_nowait)
             return
@@ -918,7 +920,7 @@ class Flight:
         finally:
             clock.remove_periodic(handle)
 
-    def _attitude_compute(self, now_s: float) -> MotorCommand | None:
+    def _attitude_compute(self, now_s: float) -> MotorCommand | ThrustTorqueCommand | None:
         if not self._autonomous:
             return None
         box = self._mailbox.value
@@ -930,6 +932,8 @@ class Flight:
             # no attitude feedback: a controller fed a frozen attitude winds up and flips the
             # vehicle; equal torque-free rotor speeds at the commanded thrust keep it as it is
             self._last_tau = (0.0, 0.0, 0.0)
+            if self._torque_level:
+                return ThrustTorqueCommand(now_s, thrust, 0.0, 0.0, 0.0)
             return MotorCommand(now_s, self.c.mixer.mix_full(thrust, 0.0, 0.0, 0.0).rotor_speed_rad_s)
         out = self.c.attitude.step(
             roll_r,
@@ -953,6 +957,11 @@ class Flight:
             ty += d.at("tau_yaw", mt)
         self._last_tau = (tr, tp, ty)
         self._last_att_ude = (out.ude_roll_rad_s2, out.ude_pitch_rad_s2, out.ude_yaw_rad_s2)
+        if self._torque_level:
+            # the vehicle's allocator turns these into rotor commands; what it achieved comes
+            # back through :meth:`report_allocation` (anti-windup), as the mixer's does here
+            self._tau_injected = (tr - out.tau_roll_nm, tp - out.tau_pitch_nm, ty - out.tau_yaw_nm)
+            return ThrustTorqueCommand(now_s, thrust, tr, tp, ty)
         m = self.c.mixer.mix_full(thrust, tr, tp, ty)
         if m.saturated:
             # anti-windup on what the rotors really deliver (the controller's share, without the
@@ -964,16 +973,31 @@ class Flight:
             )
         return MotorCommand(now_s, m.rotor_speed_rad_s)
 
+    def report_allocation(self, tau_roll_nm: float, tau_pitch_nm: float, tau_yaw_nm: float) -> None:
+        """A torque-level backend's allocator saturated and delivered these torques [N m]: the
+        attitude loop's anti-windup takes the controller's share of them (without injected
+        disturbance torques), as it does with the '+' mixer."""
+        dr, dp, dy = self._tau_injected
+        self.c.attitude.report_achieved(tau_roll_nm - dr, tau_pitch_nm - dp, tau_yaw_nm - dy)
+
     async def _attitude_step(self, now_s: float) -> None:
         if self._estimator_inline:
             self._estimator_feed()
         cmd = self._attitude_compute(now_s)
-        if cmd is not None:
+        if cmd is None:
+            return
+        if isinstance(cmd, ThrustTorqueCommand):
+            await self.backend.send_thrust_torque(cmd)  # type: ignore[attr-defined]
+        else:
             await self.backend.send_motors(cmd)
 
     def _attitude_step_threadsafe(self, now_s: float) -> None:
         cmd = self._attitude_compute(now_s)
-        if cmd is not None:
+        if cmd is None:
+            return
+        if isinstance(cmd, ThrustTorqueCommand):
+            self.backend.send_thrust_torque_nowait(cmd)  # type: ignore[attr-defined]
+        else:
             self.backend.send_motors_nowait(cmd)  # type: ignore[attr-defined]
 
     # ------------------------------------------------------------------ watchdog
@@ -1084,7 +1108,7 @@ class Flight:
             rc=b.rc.get(),
             battery_v=bat.voltage_v if bat else math.nan,
             attitude_loop_age_s=((now_s - self.att_stats.last_tick_s) if self.att_stats.ticks else 0.0)
-            if b.command_level is CommandLevel.MOTOR
+            if self._att_used
             else None,
             position_loop_age_s=(now_s - self.pos_stats.last_tick_s) if self.pos_stats.ticks else 0.0,
             armed=self._mode != "disarmed",
@@ -1108,7 +1132,7 @@ class Flight:
         period = 1.0 / POSITION_RATE_HZ
         t0 = self._t0_s
         k = 0
-        level_motor = b.command_level is CommandLevel.MOTOR
+        level_motor = self._att_used
         prev_phase = "takeoff"
         freeze_windows = c.freeze_windows
         tick_hook = self.hooks.get("position_tick")
@@ -1334,7 +1358,7 @@ class Flight:
         b = self.backend
         box = self._mailbox.value
         yaw = box[3] if box is not None else est.yaw_rad
-        if b.command_level is CommandLevel.MOTOR:
+        if self._att_used:
             self._mailbox.value = (now, 0.0, 0.0, yaw, self._thrust_n)
         elif self._autonomous:
             with contextlib.suppress(BackendError):
