@@ -891,7 +891,7 @@ class Flight:
             self.att_stats.tick(start, deadline, 0.0)
 
     async def _attitude_lockstep(
-        self, clock: Any, period: float, send_nowait: Callable[[MotorCommand], None]
+        self, clock: Any, period: float, send_nowait: Callable[[Any], None]
     ) -> None:
         """Lockstep: the attitude loop rides the virtual clock as a periodic callback (a timer
         interrupt): each 2 ms deadline is hit exactly, without an event-loop round trip. This
