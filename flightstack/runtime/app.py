@@ -158,6 +158,7 @@ class Flight:
         max_duration_s: float | None = None,
         events_out: list[tuple[float, str, str]] | None = None,
         test_hooks: dict[str, Callable[..., Any]] | None = None,
+        install_signals: bool = True,
     ) -> None:
         self.backend = backend
         self.c = components
@@ -168,6 +169,9 @@ class Flight:
         self.max_duration_s = max_duration_s
         self.events: list[tuple[float, str, str]] = events_out if events_out is not None else []
         self.hooks = test_hooks or {}
+        #: False: the caller owns the process's signals (the standby daemon) and forwards them
+        #: through :meth:`operator` / :meth:`request_stop`; the flight installs no handler
+        self.install_signals = install_signals
         self.outcome = FlightOutcome()
         self.att_stats = LoopStats("attitude", 1.0 / ATTITUDE_RATE_HZ)
         self.pos_stats = LoopStats("position", 1.0 / POSITION_RATE_HZ)
@@ -278,7 +282,7 @@ class Flight:
         ]
         # POSIX event loops only (the stack targets Linux companion computers); a loop run off
         # the main thread cannot take signal handlers (RuntimeError/ValueError): skip them then
-        for sig, handler in handlers if sys.platform != "win32" else []:
+        for sig, handler in handlers if sys.platform != "win32" and self.install_signals else []:
             with contextlib.suppress(RuntimeError, ValueError):
                 loop.add_signal_handler(sig, handler)
                 installed.append(sig)
@@ -336,6 +340,11 @@ class Flight:
         # SIGUSR2 once asks to kill, a second time (within the supervisor's window) confirms
         self._kill_signals += 1
         self.operator("OPERATOR_KILL" if self._kill_signals % 2 == 1 else "OPERATOR_KILL_CONFIRM")
+
+    def request_stop(self, reason: str = "stopped by operator") -> None:
+        """End the flight through the safe path (what SIGTERM does), for a caller that owns the
+        signals (``install_signals=False``)."""
+        self._request_end(reason, operator="stop")
 
     def _on_stop_signal(self) -> None:
         self._request_end("stopped by signal", operator="stop")
@@ -890,9 +899,7 @@ class Flight:
             await self._attitude_step(start)
             self.att_stats.tick(start, deadline, 0.0)
 
-    async def _attitude_lockstep(
-        self, clock: Any, period: float, send_nowait: Callable[[Any], None]
-    ) -> None:
+    async def _attitude_lockstep(self, clock: Any, period: float, send_nowait: Callable[[Any], None]) -> None:
         """Lockstep: the attitude loop rides the virtual clock as a periodic callback (a timer
         interrupt): each 2 ms deadline is hit exactly, without an event-loop round trip. This
         task owns it: it lives as long as the loop should, and re-raises its failures."""
