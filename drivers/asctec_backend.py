@@ -366,6 +366,9 @@ class AsctecBackend:
         self._have_imu = False
         self._have_rc = False
         self._last_sticks = (0.0, 0.0, 0.0, 0.0)
+        #: every RC channel of the newest RC_DATA (LL ``channels_out``) / HLI_RCDATA in 0..1
+        #: (value / 4095), in channel order; () before any (the standby daemon's start switch)
+        self.rc_channels_norm: tuple[float, ...] = ()
         self._last_imu_t_s: float | None = None
         self._motors_on_since_s: float | None = None
 
@@ -948,6 +951,7 @@ class AsctecBackend:
             self._rc_switch_on = m.serial_switch_on
             self._rc_present = m.lock
             self._last_sticks = m.sticks_norm()
+            self.rc_channels_norm = tuple(min(1.0, max(0.0, c / ll.RC_CHANNEL_MAX)) for c in m.channels_out)
             self._update_authority(t_rx)
             self._publish_rc(t_rx)
         elif isinstance(m, ll.Ack):
@@ -965,6 +969,7 @@ class AsctecBackend:
             self._rc_switch_on = m.serial_switch_on
             self._rc_present = m.present
             self._last_sticks = m.sticks_norm()
+            self.rc_channels_norm = tuple(min(1.0, max(0.0, c / ll.RC_CHANNEL_MAX)) for c in m.channels)
             self._update_authority(t_rx)
             self._publish_rc(t_rx)
             self._publish_link(t_rx, heartbeat=True)  # STATUS is only 2 Hz on this path

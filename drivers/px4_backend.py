@@ -400,6 +400,12 @@ class Px4Backend:
         if self.on_event is not None:
             self.on_event(kind, detail)
 
+    def rc_channels_norm(self) -> tuple[float, ...]:
+        """Every raw RC channel in 0..1, in channel order (NaN: unused); () before the first
+        RC_CHANNELS (the standby daemon's start switch reads it)."""
+        link = self._link
+        return link.rc_channels_norm if link is not None else ()
+
     # ------------------------------------------------------------------ lifecycle
     async def connect(self) -> None:
         """Open the vehicle link, start MAVSDK on it and wait for the autopilot's heartbeat.

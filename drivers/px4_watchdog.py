@@ -447,6 +447,9 @@ class VehicleLink:
         self.signing_key = signing_key
         self.offboard_switch_channel = offboard_switch_channel
         self._offboard_switch_on = True
+        #: every RC channel of the newest RC_CHANNELS in 0..1 ((raw - 1000) / 1000, clamped), in
+        #: channel order, NaN for an unused one; () before any (the standby daemon's start switch)
+        self.rc_channels_norm: tuple[float, ...] = ()
         self.source_system = source_system
         self.source_component = source_component
         self.watchdog = SetpointWatchdog(watchdog_timeout_s)
@@ -882,6 +885,10 @@ class VehicleLink:
             roll = pitch = yaw = 0.0
             throttle = 0.5
         self._offboard_switch_on = switch_on
+        self.rc_channels_norm = tuple(
+            math.nan if raw in (0, UINT16_MAX) else max(0.0, min(1.0, (raw - 1000.0) / 1000.0))
+            for raw in (int(getattr(msg, f"chan{i}_raw")) for i in range(1, min(n, 18) + 1))
+        )
         # override: the pilot took the vehicle and has not flipped the offboard switch back yet
         override = self._pilot_override and not (self.offboard_switch_channel is not None and switch_on)
         self.sinks.rc.publish_threadsafe(

@@ -39,7 +39,9 @@ actions); ``t_s`` counts from the first motor start (so scripts line up with mis
 Actions: ``serial_enable_off``/``serial_enable_on`` (aliases ``take_over``/``release``),
 ``serial_enable_toggle``, ``sticks[:roll,pitch,yaw,throttle]`` (throttle 0.5 = hold height),
 ``rc_loss``/``rc_restore`` (aliases ``rc_lost``/``rc_restored``), ``unplug`` (alias ``die``: the port
-closes, as if the cable was pulled).
+closes, as if the cable was pulled), ``start_switch_on``/``start_switch_off`` (the pilot's mission
+start switch on ``start_switch_channel``, 7 by default, also flipped by ``--start-switch-file``:
+:mod:`sim_backend.start_switch`).
 """
 
 from __future__ import annotations
@@ -71,6 +73,8 @@ from flightstack.core.types import FlowSample, ImuSample, RangeSample
 from sim_backend.config import SimConfig, default_sim_config
 from sim_backend.process import run_with_signals
 from sim_backend.sim import Simulation
+from sim_backend.start_switch import DEFAULT_CHANNEL as DEFAULT_START_SWITCH_CHANNEL
+from sim_backend.start_switch import SwitchFile, check_channel
 
 log = logging.getLogger(__name__)
 
@@ -107,6 +111,8 @@ PILOT_ACTIONS = (
     "rc_loss",
     "rc_restore",
     "unplug",
+    "start_switch_on",
+    "start_switch_off",
 )
 _ALIASES = {
     "take_over": "serial_enable_off",
@@ -411,6 +417,8 @@ class AsctecVehicle:
         serial_enabled: bool = True,
         report_path: str | None = None,
         toggle_hold_s: float = TOGGLE_HOLD_S,
+        start_switch_channel: int = DEFAULT_START_SWITCH_CHANNEL,
+        start_switch_file: str | None = None,
     ) -> None:
         if mode not in ("ll", "hl"):
             raise ConfigError(f"mode must be 'll' or 'hl', got {mode!r}", "--mode")
@@ -446,6 +454,11 @@ class AsctecVehicle:
 
         # RC / pilot
         self.serial_switch_on = serial_enabled
+        #: the pilot's mission start switch (sim_backend.start_switch): low at boot; channel 6 is
+        #: the HL firmware's flight-mode channel, so 7 or 8
+        self.start_switch_channel = check_channel(start_switch_channel, lo=7, hi=8)
+        self.start_switch_on = False
+        self._switch_file = SwitchFile(start_switch_file) if start_switch_file else None
         self.rc_present = True
         self._pilot_sticks_script = (0.0, 0.0, 0.0, 0.5)
         self._z_hold_m = 0.0
@@ -718,7 +731,7 @@ class AsctecVehicle:
         if not self.rc_present:
             return (0,) * 8
         p = self._pilot
-        return (
+        ch = [
             ll.RC_CENTER + p.pitch,
             ll.RC_CENTER + p.roll,
             p.thrust,
@@ -727,7 +740,9 @@ class AsctecVehicle:
             0,
             0,
             0,
-        )
+        ]
+        ch[self.start_switch_channel - 1] = ll.RC_CHANNEL_MAX if self.start_switch_on else 0
+        return tuple(ch)
 
     def _ctrl_out(self) -> dict[str, float]:
         """Attitude controller outputs from the rotor thrusts (paper eq 2 layout), normalised."""
@@ -765,6 +780,8 @@ class AsctecVehicle:
             self._emergency = False
             if self._serial_enabled():
                 self._mark_on(now)
+        elif a in ("start_switch_on", "start_switch_off"):
+            self.start_switch_on = a == "start_switch_on"
         elif a == "unplug":
             self.rep["unplugged"] = True
             if self._port is not None:
@@ -800,6 +817,10 @@ class AsctecVehicle:
             self._requests.clear()
         for r in reqs:
             self._apply_action(normalize_pilot_script([(0.0, r)])[0], now)
+        if self._switch_file is not None:
+            pos = self._switch_file.poll(now)
+            if pos is not None:
+                self.start_switch_on = pos
         if self._motors_first_on_s is None:
             return
         t_script = now - self._motors_first_on_s
@@ -1072,6 +1093,8 @@ def run_asctec_vehicle(
     serial_enabled: bool = True,
     report_path: str | None = None,
     config: SimConfig | None = None,
+    start_switch_channel: int = DEFAULT_START_SWITCH_CHANNEL,
+    start_switch_file: str | None = None,
 ) -> int:
     """Run the AscTec vehicle emulator (blocking) until SIGINT/SIGTERM or ``duration_s``.
 
@@ -1093,6 +1116,8 @@ def run_asctec_vehicle(
         serial_enabled=serial_enabled,
         report_path=report_path,
         config=config,
+        start_switch_channel=start_switch_channel,
+        start_switch_file=start_switch_file,
     )
     path = veh.open()
     if port is None:
@@ -1125,6 +1150,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--serial-off", action="store_true", help="start with the serial-enable switch off")
     ap.add_argument("--report", default=None, help="write a JSON summary here on exit")
     ap.add_argument("--yaw0-deg", type=float, default=None, help="initial heading (NED), degrees")
+    ap.add_argument("--start-switch-channel", type=int, default=DEFAULT_START_SWITCH_CHANNEL)
+    ap.add_argument("--start-switch-file", default=None, metavar="FILE", help="on/off: the start switch")
     a = ap.parse_args(argv)
     script = []
     for item in filter(None, (s.strip() for s in a.pilot.split(";"))):
@@ -1148,6 +1175,8 @@ def main(argv: list[str] | None = None) -> int:
             serial_enabled=not a.serial_off,
             report_path=a.report,
             config=config,
+            start_switch_channel=a.start_switch_channel,
+            start_switch_file=a.start_switch_file,
         )
     except ConfigError as exc:
         sys.stderr.write(f"error: {exc}\n")

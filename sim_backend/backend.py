@@ -197,6 +197,8 @@ class SimBackend:
         }
         self._next_rc_s = 0.0
         self._next_link_s = 0.0
+        #: spare RC channels (6..8, 0..1) a test moves with set_rc_channel: the start switch
+        self._rc_extra = [0.0, 0.0, 0.0]
         self._counts = {"imu": 0, "flow": 0, "range": 0, "battery": 0, "rc": 0, "motor_cmd": 0, "att_cmd": 0}
         self._t_start_s = 0.0
         self._hover_thrust_n = config.vehicle.mass_kg * G_M_S2
@@ -204,6 +206,29 @@ class SimBackend:
         self._pilot_t_s = 0.0
 
     # ------------------------------------------------------------------ scripting
+    def set_rc_channel(self, channel: int, value_norm: float) -> None:
+        """Move a spare RC channel (6..8) to ``value_norm`` in 0..1: the pilot's start switch
+        for the standby daemon (thread-safe enough: one float store)."""
+        if not 6 <= channel <= 8 or not math.isfinite(value_norm):
+            raise ValueError(f"spare RC channels are 6..8 with a finite value, got {channel}, {value_norm!r}")
+        self._rc_extra[channel - 6] = min(1.0, max(0.0, float(value_norm)))
+
+    def rc_channels_norm(self) -> tuple[float, ...]:
+        """The simulated receiver's 8 channels in 0..1, in channel order: roll, pitch, throttle,
+        yaw, the offboard switch (1: the stack flies, 0: the pilot took over), then the spare
+        channels 6..8; () with the RC lost."""
+        if "rc_loss" in self._active_faults:
+            return ()
+        s = self._stick
+        return (
+            (s.roll_norm + 1.0) / 2.0,
+            (s.pitch_norm + 1.0) / 2.0,
+            s.throttle_norm,
+            (s.yaw_norm + 1.0) / 2.0,
+            0.0 if self._override else 1.0,
+            *self._rc_extra,
+        )
+
     def load_script(self, pilot: tuple[PilotAction, ...] = (), faults: tuple[FaultWindow, ...] = ()) -> None:
         for f in faults:
             if f.name not in FAULT_NAMES:

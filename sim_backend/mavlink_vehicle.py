@@ -71,6 +71,8 @@ from drivers.px4_params import (
 from drivers.px4_watchdog import mavlink2, open_mavlink
 from flightstack.core.errors import BackendUnreachable, ConfigError
 from sim_backend.process import run_with_signals
+from sim_backend.start_switch import DEFAULT_CHANNEL as DEFAULT_START_SWITCH_CHANNEL
+from sim_backend.start_switch import SwitchFile, check_channel
 
 log = logging.getLogger(__name__)
 
@@ -171,7 +173,17 @@ class PilotStep:
     sticks: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.5)
 
 
-PILOT_KINDS = ("take_over", "release", "mode", "sticks", "rc_lost", "rc_restored", "die")
+PILOT_KINDS = (
+    "take_over",
+    "release",
+    "mode",
+    "sticks",
+    "rc_lost",
+    "rc_restored",
+    "die",
+    "start_switch_on",
+    "start_switch_off",
+)
 
 
 def normalize_pilot_script(script: Iterable[Any] | None) -> tuple[PilotStep, ...]:
@@ -734,6 +746,9 @@ class MavlinkVehicle:
         failsafe, stamped with ``time.monotonic()`` (shared by processes on one machine)
     simulation : a ready simulator object with the :class:`sim_backend.sim.Simulation` API
         (default: built from ``vehicle``/``sensors``/``seed``)
+    start_switch_channel, start_switch_file : the pilot's mission start switch on this RC
+        channel (6-18, low at boot), flipped by ``start_switch_on``/``start_switch_off`` pilot
+        actions or the switch file (:mod:`sim_backend.start_switch`)
     """
 
     def __init__(
@@ -756,6 +771,8 @@ class MavlinkVehicle:
         clock_skew: float = 1.0,
         yaw_offset_rad: float = 0.0,
         sitl_profile: bool = False,
+        start_switch_channel: int = DEFAULT_START_SWITCH_CHANNEL,
+        start_switch_file: str | None = None,
     ) -> None:
         if not (math.isfinite(clock_skew) and 0.9 <= clock_skew <= 1.1):
             raise ConfigError(f"clock skew must be within 0.9-1.1, got {clock_skew!r}", where="--clock-skew")
@@ -820,6 +837,10 @@ class MavlinkVehicle:
         self.counts: dict[str, int] = {"rx": 0, "tx": 0, "setpoints": 0, "bad": 0}
         self._conn: Any = None
         self._flow_conn: Any = None
+        #: the pilot's mission start switch (sim_backend.start_switch): low at boot
+        self.start_switch_channel = check_channel(start_switch_channel, lo=6, hi=18)
+        self.start_switch_on = False
+        self._switch_file = SwitchFile(start_switch_file) if start_switch_file else None
 
     # ------------------------------------------------------------------ control from outside
     def stop(self) -> None:
@@ -886,6 +907,7 @@ class MavlinkVehicle:
         self._t_s = t
         self._receive(t)
         self._run_pilot(t)
+        self._poll_start_switch(t)
         truth = self.sim.truth()
         cmd = self.cmd
         cmd.update(t, on_ground=bool(truth.on_ground), sticks=self._sticks)
@@ -958,6 +980,15 @@ class MavlinkVehicle:
             self.ctrl.observe(thrust, imu.acc_z_m_s2, dt, in_air=not truth.on_ground)
 
     # ------------------------------------------------------------------ pilot
+    def _poll_start_switch(self, t: float) -> None:
+        """The switch file (tests flip the start switch through it before any arming)."""
+        if self._switch_file is None:
+            return
+        pos = self._switch_file.poll(t)
+        if pos is not None and pos != self.start_switch_on:
+            self.start_switch_on = pos
+            self._event("start_switch", on=pos)
+
     def _run_pilot(self, t: float) -> None:
         while self._pilot_requests:
             self._pilot_action(t, PilotStep(t, self._pilot_requests.pop(0)))
@@ -987,6 +1018,8 @@ class MavlinkVehicle:
             cmd.set_rc(t, True)
         elif step.kind == "die":
             self._died = True
+        elif step.kind in ("start_switch_on", "start_switch_off"):
+            self.start_switch_on = step.kind == "start_switch_on"
 
     def _pilot_mode(self, t: float, mode: Px4Mode) -> None:
         if not self.cmd.rc_present:
@@ -1407,7 +1440,9 @@ class MavlinkVehicle:
             + [1500] * 3
             + [0] * 10
         )
-        self._send(mavlink2.MAVLink_rc_channels_message(boot_ms, 8, *ch, 200))
+        sw = self.start_switch_channel
+        ch[sw - 1] = 2000 if self.start_switch_on else 1000
+        self._send(mavlink2.MAVLink_rc_channels_message(boot_ms, max(8, sw), *ch, 200))
 
     def _landed_state(self) -> int:
         cmd = self.cmd
@@ -1543,6 +1578,8 @@ def run_mavlink_vehicle(
     clock_skew: float = 1.0,
     yaw_offset_rad: float = 0.0,
     sitl_profile: bool = False,
+    start_switch_channel: int = DEFAULT_START_SWITCH_CHANNEL,
+    start_switch_file: str | None = None,
 ) -> int:
     """Run the simulated PX4 vehicle until SIGINT/SIGTERM or ``duration_s`` (blocking).
 
@@ -1567,6 +1604,8 @@ def run_mavlink_vehicle(
         clock_skew=clock_skew,
         yaw_offset_rad=yaw_offset_rad,
         sitl_profile=sitl_profile,
+        start_switch_channel=start_switch_channel,
+        start_switch_file=start_switch_file,
     )
     return run_with_signals(
         veh.run,
@@ -1617,6 +1656,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--clock-skew", type=float, default=1.0, help="autopilot clock rate vs wall time")
     ap.add_argument("--yaw-offset-deg", type=float, default=0.0, help="EKF heading error")
     ap.add_argument("--sitl-profile", action="store_true", help="behave like a stock PX4 v1.15 SITL")
+    ap.add_argument("--start-switch-channel", type=int, default=DEFAULT_START_SWITCH_CHANNEL)
+    ap.add_argument("--start-switch-file", default=None, metavar="FILE", help="on/off: the start switch")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
@@ -1638,6 +1679,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             clock_skew=args.clock_skew,
             yaw_offset_rad=math.radians(args.yaw_offset_deg),
             sitl_profile=args.sitl_profile,
+            start_switch_channel=args.start_switch_channel,
+            start_switch_file=args.start_switch_file,
         )
     except (ConfigError, ValueError, IndexError) as exc:
         sys.stderr.write(f"sim-vehicle: error: {exc}\n")

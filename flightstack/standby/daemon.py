@@ -93,6 +93,8 @@ class StandbyDaemon:
         self._stop = asyncio.Event()
         self._start_req: asyncio.Queue[tuple[str, str, str]] = asyncio.Queue(maxsize=1)
         self._exit_after_flight = False
+        self._stop_signals = 0  # during the current flight
+        self._kill_signals = 0
         self._switch = StartSwitchState()
         self._monitor_backend: Any = None
         self._monitor_flow: Any = None
@@ -205,19 +207,40 @@ class StandbyDaemon:
 
     # ------------------------------------------------------------------ signals
     def _on_stop_signal(self) -> None:
-        if self._flight is not None:
+        """SIGINT/SIGTERM (``systemctl stop``): in standby exit now; in a flight land, then exit; a
+        second one during the same flight ends it at once through the flight's safe path."""
+        f = self._flight
+        if f is None:
+            self._stop.set()
+            return
+        self._stop_signals += 1
+        if self._stop_signals == 1:
             self._exit_after_flight = True
             self._operator("OPERATOR_LAND", "stop signal: landing, then exit")
         else:
-            self._stop.set()
+            log.warning("standby: second stop signal: ending the flight through its safe path")
+            f.request_stop("second stop signal")
+
+    def _on_kill_signal(self) -> None:
+        """SIGUSR2, as ``flightstack run``: once asks to kill the motors, again confirms."""
+        if self._flight is None:
+            return
+        self._kill_signals += 1
+        cmd = "OPERATOR_KILL" if self._kill_signals % 2 == 1 else "OPERATOR_KILL_CONFIRM"
+        self._operator(cmd, "SIGUSR2")
 
     def _install_signals(self) -> None:
+        """Once for the daemon's life: every flight runs with ``install_signals=False`` and gets
+        the signals through :meth:`_operator` / ``Flight.request_stop``."""
         loop = asyncio.get_running_loop()
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        for sig, handler in (
+            (signal.SIGINT, self._on_stop_signal),
+            (signal.SIGTERM, self._on_stop_signal),
+            (signal.SIGUSR1, lambda: self._operator("OPERATOR_HAND_OVER", "SIGUSR1")),
+            (signal.SIGUSR2, self._on_kill_signal),
+        ):
             with contextlib.suppress(RuntimeError, ValueError):
-                loop.add_signal_handler(sig, self._on_stop_signal)
-        with contextlib.suppress(RuntimeError, ValueError):
-            loop.add_signal_handler(signal.SIGUSR1, lambda: self._operator("OPERATOR_HAND_OVER", "SIGUSR1"))
+                loop.add_signal_handler(sig, handler)
 
     # ------------------------------------------------------------------ main
     async def serve(self) -> int:
@@ -243,7 +266,6 @@ class StandbyDaemon:
                 await self._fly(*req)
                 if self._exit_after_flight:
                     break
-                self._install_signals()
         finally:
             server.close()
             with contextlib.suppress(Exception):
@@ -487,6 +509,7 @@ class StandbyDaemon:
             flow_source=flow,
             realtime=True,
             status=False,
+            install_signals=False,  # ours stay installed for the daemon's life
         )
         self.current = {"mission": name, "source": source, "log": str(log_path)}
         self._set_state("flying", f"{name} ({source})")
@@ -499,10 +522,11 @@ class StandbyDaemon:
                         await flow.connect()
             except (TimeoutError, OSError, BackendError) as exc:
                 raise BackendUnreachable(f"{self.cfg.backend}: {exc or type(exc).__name__}") from None
+            if self._stop.is_set():  # a stop signal while connecting: never arm, just exit
+                raise BackendUnreachable("stop signal before the flight started: not flown")
             self._flight = flight
+            self._stop_signals = self._kill_signals = 0
             task = loop.create_task(flight.run())
-            await asyncio.sleep(0)  # Flight.run installs its signal handlers first...
-            self._install_signals()  # ...then ours take SIGINT/SIGTERM: land, then exit
             while not task.done():
                 v = self._switch_value(backend)
                 if (
@@ -520,7 +544,6 @@ class StandbyDaemon:
             outcome.error = exc
         finally:
             self._flight = None
-            self._install_signals()  # Flight.run removed its handlers (and so ours) on its way out
             with contextlib.suppress(Exception):
                 async with asyncio.timeout(3.0):
                     await backend.close()
@@ -570,8 +593,8 @@ def standby_main(config_path: str) -> int:
         try:
             return loop.run_until_complete(daemon.serve())
         except KeyboardInterrupt:
-            # a SIGINT in the instant between a flight's end and our handlers' return: the flight
-            # is over (on the ground), so this is a plain stop
+            # our handlers stay installed for the daemon's life; a SIGINT that still reaches
+            # Python's default handler (before serve() installed them) is a plain stop
             return 0
     finally:
         with contextlib.suppress(Exception):
