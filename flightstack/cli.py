@@ -12,7 +12,7 @@ import argparse
 import logging
 import sys
 import traceback
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from flightstack.core.errors import BackendUnreachable, ConfigError, LinkLost
 
@@ -51,6 +51,19 @@ def _positive_float(text: str) -> float:
     return v
 
 
+def _mav_id(lo: int) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a MAVLink id {lo}..255, not {text!r}") from None
+        if not lo <= v <= 255:
+            raise argparse.ArgumentTypeError(f"expected a MAVLink id {lo}..255, not {text!r}")
+        return v
+
+    return parse
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="flightstack", description="GPS-denied quadrotor flight stack with UDE control")
     p.add_argument("--debug", action="store_true", help="show tracebacks and debug logging")
@@ -63,6 +76,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument(
         "--flow", default=None, help="PX4FLOW source for hardware backends (pymavlink URL or serial port)"
+    )
+    r.add_argument(
+        "--flow-system-id", type=_mav_id(1), default=None, metavar="N", help="--flow: only from system N"
+    )
+    r.add_argument(
+        "--flow-component-id", type=_mav_id(0), default=None, metavar="N", help="--flow: only component N"
+    )
+    r.add_argument(
+        "--signing-key",
+        default=None,
+        metavar="FILE",
+        help="MAVLink 2 signing key file (mode 0600): signs the PX4 link, --flow accepts only signed frames",
     )
     r.add_argument("--log", default=None, help="flight log CSV path (default runs/<mission>-<time>.csv)")
     r.add_argument(
@@ -134,6 +159,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--position-estimate", action="store_true", help="MAVLink: the vehicle has its own position"
     )
     sv.add_argument("--no-rc", action="store_true", help="MAVLink: no RC transmitter connected")
+    sv.add_argument(
+        "--start-switch-channel", type=int, default=7, metavar="N", help="RC channel of the start switch"
+    )
+    sv.add_argument(
+        "--start-switch-file", default=None, metavar="FILE", help="the start switch follows FILE (on/off)"
+    )
     sv.add_argument(
         "--event-log", default=None, metavar="FILE", help="MAVLink: JSON-lines log of vehicle events"
     )
@@ -297,6 +328,8 @@ def _sim_vehicle(args: argparse.Namespace) -> int:
             position_estimate=args.position_estimate,
             rc=not args.no_rc,
             event_log=args.event_log,
+            start_switch_channel=args.start_switch_channel,
+            start_switch_file=args.start_switch_file,
         )
     from sim_backend.asctec_vehicle import run_asctec_vehicle
 
@@ -311,6 +344,8 @@ def _sim_vehicle(args: argparse.Namespace) -> int:
         sensors=args.sensors,
         duration_s=args.duration,
         pilot_script=pilot,
+        start_switch_channel=args.start_switch_channel,
+        start_switch_file=args.start_switch_file,
     )
 
 

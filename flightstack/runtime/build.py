@@ -252,10 +252,17 @@ def build_components(spec: Any, uri: BackendUri, *, rc: str | None = None) -> Co
 
 
 def open_backend(
-    spec: Any, uri: BackendUri, *, seed: int, realtime: bool, sim_config_hook: Any | None = None
+    spec: Any,
+    uri: BackendUri,
+    *,
+    seed: int,
+    realtime: bool,
+    sim_config_hook: Any | None = None,
+    signing_key: bytes | None = None,
 ) -> Any:
     """``sim_config_hook``: optional ``SimConfig -> SimConfig`` applied to the simulator's
-    configuration (campaigns vary simulator settings no mission key names; ignored by hardware)."""
+    configuration (campaigns vary simulator settings no mission key names; ignored by hardware).
+    ``signing_key``: MAVLink 2 signing on the PX4 backend's own link (see open_hardware_backend)."""
     if uri.kind == "sim":
         from sim_backend.backend import FaultWindow, PilotAction, SimBackend
 
@@ -272,11 +279,14 @@ def open_backend(
             tuple(FaultWindow.from_spec(f) for f in spec.faults if f.name != "loop_freeze"),
         )
         return b
-    return open_hardware_backend(uri, nominal_vehicle(spec).mass_kg)
+    return open_hardware_backend(uri, nominal_vehicle(spec).mass_kg, signing_key=signing_key)
 
 
-def open_hardware_backend(uri: BackendUri, mass_kg: float) -> Any:
-    """PX4 or AscTec backend for ``uri``; ``mass_kg`` is the nominal mass (thrust scaling)."""
+def open_hardware_backend(uri: BackendUri, mass_kg: float, *, signing_key: bytes | None = None) -> Any:
+    """PX4 or AscTec backend for ``uri``; ``mass_kg`` is the nominal mass (thrust scaling).
+    ``signing_key`` (32 bytes): the PX4 backend's pymavlink link to the vehicle (router and
+    watchdog) signs everything it sends, re-signs MAVSDK's frames and accepts only signed ones
+    (MAVSDK 4.x itself cannot sign); the AscTec serial protocol has no signing (ignored)."""
     if uri.kind == "px4":
         from drivers.px4_backend import Px4Backend
 
@@ -286,7 +296,11 @@ def open_hardware_backend(uri: BackendUri, mass_kg: float) -> Any:
             k: float(opts[k]) for k in ("watchdog_timeout_s", "link_timeout_s") if k in opts
         }
         return Px4Backend(
-            uri.target, position_source=opts.get("position", "companion"), mass_kg=mass_kg, **timeouts
+            uri.target,
+            position_source=opts.get("position", "companion"),
+            mass_kg=mass_kg,
+            signing_key=signing_key,
+            **timeouts,
         )
     if uri.kind == "asctec":
         from drivers.asctec_backend import AsctecBackend
@@ -297,7 +311,7 @@ def open_hardware_backend(uri: BackendUri, mass_kg: float) -> Any:
     raise ConfigError(f"unknown backend {uri.kind!r}", "--backend")
 
 
-def open_backend_for_probe(uri: BackendUri) -> Any:
+def open_backend_for_probe(uri: BackendUri, *, signing_key: bytes | None = None) -> Any:
     if uri.kind == "sim":
         from sim_backend.backend import SimBackend
         from sim_backend.config import default_sim_config
@@ -306,10 +320,19 @@ def open_backend_for_probe(uri: BackendUri) -> Any:
         return SimBackend(default_sim_config(), seed=0, command_level=level)
     from flightstack.control.params import NOMINAL_HUMMINGBIRD
 
-    return open_hardware_backend(uri, NOMINAL_HUMMINGBIRD.mass_kg)
+    return open_hardware_backend(uri, NOMINAL_HUMMINGBIRD.mass_kg, signing_key=signing_key)
 
 
-def open_flow_source(url: str) -> Any:
+def open_flow_source(
+    url: str,
+    *,
+    system_id: int | None = None,
+    component_id: int | None = None,
+    signing_key: bytes | None = None,
+) -> Any:
+    """The PX4FLOW MAVLink source on ``url`` (it binds the address the URL names). With
+    ``system_id``/``component_id`` it accepts only frames from that sender (the rest counted as
+    ``other_system``); with ``signing_key`` only MAVLink 2 frames signed with it (docs/deploy.md)."""
     from drivers.px4flow_mavlink import Px4FlowMavlinkSource
 
     def clock() -> float:
@@ -317,7 +340,9 @@ def open_flow_source(url: str) -> Any:
 
         return asyncio.get_running_loop().time()
 
-    return Px4FlowMavlinkSource(url, clock)
+    return Px4FlowMavlinkSource(
+        url, clock, system_id=system_id, component_id=component_id, signing_key=signing_key
+    )
 
 
 __all__ = ["Components", "build_components", "open_backend", "open_flow_source", "sim_config"]

@@ -61,6 +61,7 @@ def run_main(args: argparse.Namespace) -> int:
         ulog=bool(getattr(args, "ulog", False)),
         max_duration_s=getattr(args, "max_duration", None),
         status=(not getattr(args, "quiet", False)) and sys.stderr.isatty(),
+        **_link_options(args),
     )
     print(result.render())
     if args.report:
@@ -69,6 +70,25 @@ def run_main(args: argparse.Namespace) -> int:
         write_report(str(log_path), args.report)
         print(f"report: {args.report}")
     return result.exit_code
+
+
+def _link_options(args: argparse.Namespace) -> dict[str, Any]:
+    """``run --flow-system-id/--flow-component-id/--signing-key``: the flow source's sender filter
+    and the MAVLink 2 signing key (a file of mode 0600) for the flow source and the PX4 link."""
+    out: dict[str, Any] = {}
+    sid, cid = getattr(args, "flow_system_id", None), getattr(args, "flow_component_id", None)
+    key_file = getattr(args, "signing_key", None)
+    if (sid is not None or cid is not None) and args.flow is None:
+        raise ConfigError("--flow-system-id/--flow-component-id need --flow", "--flow")
+    if sid is not None:
+        out["flow_system_id"] = sid
+    if cid is not None:
+        out["flow_component_id"] = cid
+    if key_file is not None:
+        from flightstack.standby.config import read_signing_key
+
+        out["signing_key"] = read_signing_key(key_file)
+    return out
 
 
 class FlightResult:
@@ -215,6 +235,9 @@ def fly_mission(
     test_hooks: dict[str, Any] | None = None,
     sim_config_hook: Any | None = None,
     backend_out: list[Any] | None = None,
+    flow_system_id: int | None = None,
+    flow_component_id: int | None = None,
+    signing_key: bytes | None = None,
 ) -> FlightResult:
     """Fly ``spec`` and judge it. ``sim_config_hook`` (``SimConfig -> SimConfig``) adjusts the
     simulator's configuration (``flightstack sweep``); ``backend_out``, when given, receives the
@@ -223,11 +246,19 @@ def fly_mission(
     from flightstack.runtime.build import open_backend, open_flow_source
 
     components = preflight(spec, uri)
-    backend = open_backend(spec, uri, seed=seed, realtime=realtime, sim_config_hook=sim_config_hook)
+    backend = open_backend(
+        spec, uri, seed=seed, realtime=realtime, sim_config_hook=sim_config_hook, signing_key=signing_key
+    )
     components.bind_backend(backend)  # position=vehicle: the estimator reads PX4's local position
     if backend_out is not None:
         backend_out.append(backend)
-    flow_source = open_flow_source(flow_url) if flow_url else None
+    flow_source = (
+        open_flow_source(
+            flow_url, system_id=flow_system_id, component_id=flow_component_id, signing_key=signing_key
+        )
+        if flow_url
+        else None
+    )
     has_truth = backend.truth() is not None
     logw = FlightLog(log_path, truth=has_truth, ulog_path=log_path.with_suffix(".ulg") if ulog else None)
     meta: dict[str, Any] = {

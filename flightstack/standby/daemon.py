@@ -306,7 +306,7 @@ class StandbyDaemon:
         from flightstack.runtime.build import open_backend_for_probe
 
         uri = parse_backend_uri(self.cfg.backend)
-        b = open_backend_for_probe(uri)
+        b = open_backend_for_probe(uri, signing_key=self.signing_key)
         flow = self._make_flow_source() if self.cfg.flow else None
         try:
             async with asyncio.timeout(CONNECT_TIMEOUT_S):
@@ -474,7 +474,7 @@ class StandbyDaemon:
             spec = load_mission(mpath)
             uri = parse_backend_uri(self.cfg.backend)
             components = build_components(spec, uri)
-            backend = open_backend(spec, uri, seed=0, realtime=True)
+            backend = open_backend(spec, uri, seed=0, realtime=True, signing_key=self.signing_key)
             flow = self._make_flow_source() if self.cfg.flow else None
             log_path = flight_log_path(fdir)
             logw = FlightLog(log_path, truth=backend.truth() is not None)
