@@ -5,6 +5,9 @@
 - ``px4:<mavsdk url>[?position=companion|vehicle&watchdog_timeout_s=S&link_timeout_s=S]``
   PX4 offboard through MAVSDK, e.g. ``px4:udpin://0.0.0.0:14540``
 - ``asctec:<port>[?mode=ll|hl&baud=N]``  AscTec serial, e.g. ``asctec:/dev/ttyUSB0``
+- ``px4dds:<mavlink url>?domain=N[&namespace=NS&position=companion|vehicle&watchdog_timeout_s=S&...]``
+  PX4 offboard thrust-and-torque over uXRCE-DDS (our UDE attitude loop on the companion, torque
+  level); the MAVLink url is for PX4's parameters, e.g. ``px4dds:udpin://0.0.0.0:14540?domain=42``
 
 An option a backend does not know is an error (a misspelt option must not fly on a default).
 """
@@ -17,11 +20,12 @@ from urllib.parse import parse_qs
 
 from flightstack.core.errors import ConfigError
 
-BACKEND_KINDS = ("sim", "px4", "asctec")
+BACKEND_KINDS = ("sim", "px4", "asctec", "px4dds")
 OPTIONS = {
     "sim": (),
     "px4": ("position", "watchdog_timeout_s", "link_timeout_s"),
     "asctec": ("mode", "baud"),
+    "px4dds": ("domain", "namespace", "position", "watchdog_timeout_s", "link_timeout_s"),
 }
 # Bounds of the PX4 timeouts (s): below ~2 setpoint periods the watchdog trips on scheduling
 # jitter; beyond 2 s a stalled loop flies its last setpoint too long for a safety pilot.
@@ -47,8 +51,8 @@ def parse_backend_uri(uri: str) -> BackendUri:
     kind, _, rest = uri.partition(":")
     if kind not in BACKEND_KINDS:
         raise ConfigError(
-            f"unknown backend {uri!r}; use sim, sim:attitude, px4:<url> (e.g. px4:udpin://0.0.0.0:14540) "
-            "or asctec:<serial port>",
+            f"unknown backend {uri!r}; use sim, sim:attitude, px4:<url> (e.g. px4:udpin://0.0.0.0:14540), "
+            "px4dds:<url>?domain=N or asctec:<serial port>",
             where="--backend",
         )
     target, _, query = rest.partition("?")
@@ -81,6 +85,8 @@ def parse_backend_uri(uri: str) -> BackendUri:
                         f"px4 {name} must be a number of seconds in [{lo}, {hi}], not {opts[name]!r}",
                         "--backend",
                     )
+    elif kind == "px4dds":
+        _check_px4dds(target, opts)
     elif kind == "asctec":
         if not target:
             raise ConfigError("asctec backend needs a serial port, e.g. asctec:/dev/ttyUSB0", "--backend")
@@ -90,3 +96,35 @@ def parse_backend_uri(uri: str) -> BackendUri:
         if "baud" in opts and not opts["baud"].isdigit():
             raise ConfigError(f"asctec baud must be an integer, not {opts['baud']!r}", "--backend")
     return BackendUri(kind, target, opts)
+
+
+def _check_px4dds(target: str, opts: dict[str, str]) -> None:
+    if "://" not in target:
+        raise ConfigError(
+            f"px4dds backend needs PX4's MAVLink url (for its parameters) like udpin://0.0.0.0:14540, "
+            f"got {target!r}",
+            "--backend",
+        )
+    if "domain" not in opts:
+        raise ConfigError("px4dds backend needs ?domain=N (PX4's UXRCE_DDS_DOM_ID)", "--backend")
+    if not opts["domain"].isdigit() or not 0 <= int(opts["domain"]) <= 232:
+        raise ConfigError(f"px4dds domain must be an integer 0..232, not {opts['domain']!r}", "--backend")
+    ns = opts.get("namespace", "")
+    if ns and not all(c.isalnum() or c == "_" for c in ns):
+        raise ConfigError(f"px4dds namespace must be letters, digits and _, not {ns!r}", "--backend")
+    if opts.get("position", "companion") not in ("companion", "vehicle"):
+        raise ConfigError(
+            f"px4dds position source must be companion or vehicle, not {opts['position']!r}", "--backend"
+        )
+    lo, hi = PX4_TIMEOUT_RANGE_S
+    for name in ("watchdog_timeout_s", "link_timeout_s"):
+        if name in opts:
+            try:
+                v = float(opts[name])
+            except ValueError:
+                v = math.nan
+            if not lo <= v <= hi:
+                raise ConfigError(
+                    f"px4dds {name} must be a number of seconds in [{lo}, {hi}], not {opts[name]!r}",
+                    "--backend",
+                )

@@ -18,8 +18,13 @@ from flightstack.runtime.backends import BackendUri
 
 G_M_S2 = 9.80665
 FORCE_POINTS = ("force_x", "force_y", "force_z")
-BACKEND_KIND = {"sim": "sim", "px4": "px4_companion_estimate", "asctec": "asctec"}
-IMU_TIMEOUT_S = {"sim": 0.1, "px4": 0.2, "asctec": 0.25}
+BACKEND_KIND = {
+    "sim": "sim",
+    "px4": "px4_companion_estimate",
+    "asctec": "asctec",
+    "px4dds": "px4_companion_estimate",
+}
+IMU_TIMEOUT_S = {"sim": 0.1, "px4": 0.2, "asctec": 0.25, "px4dds": 0.2}
 
 
 def nominal_vehicle(spec: Any) -> Any:
@@ -133,6 +138,13 @@ class Components:
                     ("feedforward", c.feedforward),
                 )
                 if hasattr(params, k)
+                # a set with its own feed-forward (tuned_hummingbird: full) keeps it unless the
+                # mission names one; "paper" is also the key's default when the file is silent
+                and not (
+                    k == "feedforward"
+                    and v == "paper"
+                    and getattr(spec, "line_of", lambda _key: None)("controller.feedforward") is None
+                )
             },
         )
         self.params = params
@@ -143,7 +155,9 @@ class Components:
         self.attitude = AttitudeController(params, self.vehicle, 1.0 / ATTITUDE_RATE_HZ)
         self.mixer = Mixer(self.vehicle)
         # PX4 ``?position=vehicle``: fly on PX4's EKF2 (LOCAL_POSITION_NED), no PX4FLOW needed
-        self.uses_companion_estimate = not (uri.kind == "px4" and uri.options.get("position") == "vehicle")
+        self.uses_companion_estimate = not (
+            uri.kind in ("px4", "px4dds") and uri.options.get("position") == "vehicle"
+        )
         self.estimator: Any
         if self.uses_companion_estimate:
             self.estimator = make_estimator(spec.estimator.mode)
@@ -162,7 +176,7 @@ class Components:
         g = spec.geofence
         ref_h, ref_v = reference_speeds(self.runner)
         kind = BACKEND_KIND[uri.kind]
-        if uri.kind == "px4" and uri.options.get("position") == "vehicle":
+        if uri.kind in ("px4", "px4dds") and uri.options.get("position") == "vehicle":
             kind = "px4_vehicle_estimate"
         self.supervisor_params = SupervisorParams(
             backend_kind=kind,
