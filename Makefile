@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-long test-px4-sitl bench lint build clean
+.PHONY: run test test-long test-px4-sitl test-px4-dds bench lint build clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -31,6 +31,13 @@ test-long: $(STAMP)
 test-px4-sitl: $(STAMP)
 	@test -n "$(PX4_SITL_DIR)" || { echo "test-px4-sitl: set PX4_SITL_DIR to a PX4 v1.15 SITL build (docs/px4.md)"; exit 2; }
 	PX4_SITL_DIR="$(PX4_SITL_DIR)" $(BIN)/python -m pytest -q -p no:cacheprovider -s -m px4_sitl tests/integration/px4/test_px4_sitl.py
+
+# PX4 thrust-and-torque over uXRCE-DDS: PX4DDS_SITL_DIR=/path holding PX4-Autopilot (built with
+# the DDS client) and Micro-XRCE-DDS-Agent/build (docs/px4-dds.md says how to build both)
+test-px4-dds: $(STAMP)
+	@test -n "$(PX4DDS_SITL_DIR)" || { echo "test-px4-dds: set PX4DDS_SITL_DIR to a PX4 DDS SITL build (docs/px4-dds.md)"; exit 2; }
+	$(BIN)/python -m pip install -q -e ".[px4dds]"
+	PX4DDS_SITL_DIR="$(PX4DDS_SITL_DIR)" $(BIN)/python -m pytest -q -p no:cacheprovider -s -m px4_dds tests/integration/px4dds
 
 bench: $(STAMP)
 	$(BIN)/flightstack bench --markdown docs/benchmarks.md
