@@ -50,8 +50,9 @@ from flightstack.core.types import ImuSample, RangeSample
 G_M_S2 = 9.80665
 #: the PX4FLOW sonar's failure value is 0 m: at or below this a reading is no reading
 FAILURE_DISTANCE_M = 0.05
-#: this many identical consecutive readings: the sonar is stuck
-STUCK_REPEATS = 5
+#: one reading held exactly this long (above the minimum range): the sonar is stuck [s] (a PX4FLOW
+#: repeats its last sonar reading in every flow message between sonar updates: a time, not a count)
+STUCK_S = 0.4
 #: accelerometer vertical offset: averaged over this [s]; larger than this is not an offset [m/s^2]
 OFFSET_TAU_S = 3.0
 #: a stalled descent is taken for the ground only when no sonar reads the floor below this [m]
@@ -144,7 +145,7 @@ class BlindDescent:
         self._last_valid_sonar_s = -math.inf
         self._last_rng_t = -math.inf
         self._last_rng_d = math.nan
-        self._repeats = 0
+        self._same_since = -math.inf
 
     def observe(self, imu: ImuSample) -> None:
         """Before a descent: learn the accelerometer's vertical offset (mean f_up - g over a few
@@ -246,9 +247,12 @@ class BlindDescent:
             # a sonar repeating one value exactly is stuck (real readings jitter): not used
             if rng.timestamp_s > self._last_rng_t:
                 self._last_rng_t = rng.timestamp_s
-                self._repeats = self._repeats + 1 if rng.distance_m == self._last_rng_d else 0
-                self._last_rng_d = rng.distance_m
-            if self._repeats >= STUCK_REPEATS or rng.distance_m <= FAILURE_DISTANCE_M:
+                if rng.distance_m != self._last_rng_d:
+                    self._last_rng_d = rng.distance_m
+                    self._same_since = rng.timestamp_s
+            held = rng.timestamp_s - self._same_since
+            stuck = held >= STUCK_S and rng.distance_m > rng.min_distance_m
+            if stuck or rng.distance_m <= FAILURE_DISTANCE_M:
                 rng = None
         if rng is not None and range_fresh and math.isfinite(rng.distance_m):
             h = rng.distance_m * max(c, 0.5)

@@ -96,6 +96,9 @@ DISARM_WAIT_S = 15.0
 TOUCHDOWN_RAMP_FRAC_S = 1.0
 #: the hover-thrust estimator learns from this long after the land detector said airborne [s]
 HOVER_LEARN_AFTER_S = 0.3
+#: one sonar reading held exactly this long in the air marks the sonar stuck [s] (5 periods of
+#: a 10 Hz sonar)
+SONAR_STUCK_S = 0.5
 #: identical consecutive IMU samples that mark the IMU as frozen
 IMU_FROZEN_REPEATS = 5
 #: the blind descent integrates only IMU samples at most this old [s]
@@ -233,6 +236,10 @@ class Flight:
         self._manual_fallback = bool(getattr(components.supervisor_params, "manual_fallback", True))
         self._disarm_refusals = 0
         self._imu_key: tuple[float, ...] = ()
+        self._rng_t = -math.inf
+        self._rng_d = math.nan
+        self._rng_same_since = -math.inf
+        self._sonar_stuck = False
         self._tau_injected = (0.0, 0.0, 0.0)
         self._imu_changed_s = -math.inf
         self._imu_repeats = 0
@@ -240,6 +247,7 @@ class Flight:
         self._have_sonar = False
         self._sonar_rose = False
         self._disarm_pending = False
+        self._takeoff_done_pending = False
         self._next_disarm_s = -math.inf
         self._tg: asyncio.TaskGroup
         self._backend_kind = str(getattr(components.supervisor_params, "backend_kind", "sim"))
@@ -829,6 +837,23 @@ class Flight:
             self._have_sonar = True
             if fresh and rng.distance_m > rng.min_distance_m + self.land.p.sonar_rise_m:
                 self._sonar_rose = True
+            if rng.timestamp_s > self._rng_t:
+                # a sonar in the air holding one reading exactly for SONAR_STUCK_S is stuck (real
+                # readings jitter; a PX4FLOW repeats its last sonar reading in every flow message
+                # between sonar updates, so this is a time, not a count of samples)
+                self._rng_t = rng.timestamp_s
+                if rng.distance_m != self._rng_d:
+                    self._rng_d = rng.distance_m
+                    self._rng_same_since = rng.timestamp_s
+                held = rng.timestamp_s - self._rng_same_since
+                stuck = (
+                    held >= SONAR_STUCK_S
+                    and rng.distance_m > rng.min_distance_m + 0.05
+                    and self.land.state is not LandState.LANDED
+                )
+                if stuck and not self._sonar_stuck:
+                    self.event(mt, "sonar_stuck", f"one reading of {rng.distance_m:.3f} m for {held:.2f} s")
+                self._sonar_stuck = stuck
         trusted = est.healthy and not getattr(est, "integrity", "") and not self.blind.active
         commanding = self._autonomous and self._mode not in ("disarmed", "manual", "armed")
         thrust = self._thrust_n if commanding and self._thrust_n > 0.0 else math.nan
@@ -846,6 +871,8 @@ class Flight:
         )
         if st.state is not self._land_state:
             self.event(mt, "land_detector", f"{self._land_state.value}->{st.state.value}: {st.detail}")
+            if st.airborne and self.hover.samples == 0 and math.isfinite(thrust):
+                self.hover.seed(thrust)  # the lift-off thrust: close to the hover thrust
             self._land_state = st.state
         imu_fresh = now - self._imu_changed_s <= BLIND_IMU_FRESH_S
         if imu is not None:
@@ -1121,6 +1148,7 @@ class Flight:
             armed=self._mode != "disarmed",
             # the land detector's state: the simulator's truth never decides anything
             on_ground=self.land.state is LandState.LANDED,
+            sonar_stuck=self._sonar_stuck,
         )
 
     def _apply_decision(self, mt: float, decision: Any) -> None:
@@ -1229,8 +1257,12 @@ class Flight:
             if ms.phase != prev_phase and not blind:
                 self.event(mt, "phase", f"{prev_phase}->{ms.phase} ({ms.segment})")
                 if ms.phase in ("mission", "land", "done") and self._mode == "takeoff":
-                    # take-off done (also for a mission that goes straight from take-off to land)
-                    self._apply_decision(mt, c.supervisor_handle(mt, "TAKEOFF_DONE"))
+                    # take-off done (also for a mission that goes straight from take-off to land),
+                    # once the land detector confirmed it: until then the mode stays take-off
+                    if self._takeoff_checked and not self.outcome.takeoff_failed:
+                        self._apply_decision(mt, c.supervisor_handle(mt, "TAKEOFF_DONE"))
+                    else:
+                        self._takeoff_done_pending = True
                 if ms.phase in ("land", "done") and self._mode in ("mission", "hold"):
                     self._apply_decision(mt, c.supervisor_handle(mt, "MISSION_DONE"))
                 if ms.phase == "done":
@@ -1305,6 +1337,9 @@ class Flight:
                 "takeoff_confirmed",
                 f"airborne and sonar risen {mt - self._takeoff_t_s:.2f} s after take-off",
             )
+            if self._takeoff_done_pending and self._mode == "takeoff":
+                self._takeoff_done_pending = False
+                self._apply_decision(mt, self.c.supervisor_handle(mt, "TAKEOFF_DONE"))
             return False
         if mt - self._takeoff_t_s < TAKEOFF_CONFIRM_S:
             return False

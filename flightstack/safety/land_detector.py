@@ -114,6 +114,15 @@ class HoverThrustEstimator:
         self.samples = 0
         self._t: float | None = None
 
+    def seed(self, thrust_n: float) -> float:
+        """Start from the thrust at lift-off (the vehicle left the ground at it, so it is close
+        to the hover thrust, whatever the vehicle's real mass and rotors): better than the
+        nominal ``m g`` for the first seconds of flight. Bounded like every observation."""
+        if math.isfinite(thrust_n) and thrust_n > 0.0:
+            lo, hi = self.p.hover_min_frac * self.nominal_n, self.p.hover_max_frac * self.nominal_n
+            self.value_n = min(max(thrust_n, lo), hi)
+        return self.value_n
+
     def update(self, t_s: float, thrust_n: float, imu: ImuSample) -> float:
         dt = 0.0 if self._t is None else min(max(t_s - self._t, 0.0), 0.1)
         self._t = t_s

@@ -240,13 +240,15 @@ def estimator_unhealthy(i: SupervisorInputs, p: SupervisorParams) -> str | None:
 
 def estimate_untrusted(i: SupervisorInputs, p: SupervisorParams) -> str | None:
     """In the air, the estimate cannot be trusted for position control: it failed an integrity
-    monitor (``StateEstimate.integrity``), its height is unknown (:data:`HEIGHT_REASONS`), or it
-    is not finite. Latched for the flight: the stack never flies on it again."""
+    monitor (``StateEstimate.integrity``), its height is unknown (:data:`HEIGHT_REASONS`, or the
+    sonar is stuck), or it is not finite. Latched for the flight: the stack never flies on it again."""
     if i.on_ground:
         return None
     est = i.estimate
     if est is None:
         return "no estimate"
+    if i.sonar_stuck:
+        return "height unknown: the sonar repeats one reading (stuck)"
     integrity = getattr(est, "integrity", "")
     if integrity:
         return f"integrity: {integrity}" + (f" ({est.reason})" if est.reason else "")

@@ -240,6 +240,8 @@ class SupervisorInputs:
         The vehicle reports itself armed.
     on_ground : bool
         The runtime's landed state (on the ground, not flying).
+    sonar_stuck : bool
+        The sonar repeats one reading exactly in the air (the runtime's check).
     """
 
     now_s: float
@@ -255,6 +257,9 @@ class SupervisorInputs:
     position_loop_age_s: float
     armed: bool
     on_ground: bool
+    #: the runtime found the sonar repeating one reading exactly in the air (a stuck sonar: the
+    #: height the estimator flies on is frozen)
+    sonar_stuck: bool = False
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
