@@ -465,7 +465,7 @@ class StandbyDaemon:
 
         loop = asyncio.get_running_loop()
         self.state = "flying"
-        flight_started(self._switch)
+        flight_started(self._switch, by_switch=source == "switch")
         fdir: Path | None = None
         try:
             fdir = create_flight_dir(self.cfg.log_dir, Path(name).stem)

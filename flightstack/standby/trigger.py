@@ -5,7 +5,9 @@ Rules (issue 19 item 1):
   a switch left high at boot, or still high after a flight, starts nothing until it is moved low;
 - it starts a flight once it has been **high for ``hold_s``** without a break (a bounce or a
   glitch restarts the hold);
-- during a flight, the switch moved low asks the flight to land (``LAND``);
+- during a flight, the switch **moved** low asks the flight to land (``LAND``): from high to low,
+  so a flight the switch started lands when it goes low, and a flight started by ``submit`` with
+  the switch low flies on until someone moves the switch high and then low again;
 - with no RC (lost, or no channel value) nothing starts, and a high that began before the loss
   does not count.
 """
@@ -29,6 +31,7 @@ class StartSwitchState:
     high_since_s: float | None = None
     in_flight: bool = False
     land_sent: bool = False
+    high_in_flight: bool = False  # seen high since the flight began (or it started the flight)
 
 
 def switch_step(
@@ -40,7 +43,9 @@ def switch_step(
         return SwitchAction.NONE
     high = value_norm >= threshold
     if state.in_flight:
-        if not high and not state.land_sent:
+        if high:
+            state.high_in_flight = True
+        elif state.high_in_flight and not state.land_sent:
             state.land_sent = True
             return SwitchAction.LAND
         return SwitchAction.NONE
@@ -58,15 +63,18 @@ def switch_step(
     return SwitchAction.NONE
 
 
-def flight_started(state: StartSwitchState) -> None:
-    """A flight began (from the switch or a submit): the switch now only lands it."""
+def flight_started(state: StartSwitchState, *, by_switch: bool = False) -> None:
+    """A flight began (from the switch, ``by_switch``, or a submit): the switch now only lands
+    it, when moved from high to low (a flight the switch started counts it high already)."""
     state.in_flight = True
     state.land_sent = False
+    state.high_in_flight = by_switch
 
 
 def flight_ended(state: StartSwitchState) -> None:
     """Back to standby: the switch must be seen low again before it starts the next flight."""
     state.in_flight = False
     state.land_sent = False
+    state.high_in_flight = False
     state.armed_low = False
     state.high_since_s = None

@@ -126,6 +126,17 @@ def test_switch_low_in_flight_lands_once_and_must_be_low_again_after() -> None:
     assert _run(s, [(3.0 + 0.1 * k, 1.0) for k in range(20)]) == []  # still high after: no restart
 
 
+def test_a_submitted_flight_lands_only_when_the_switch_moves_from_high_to_low() -> None:
+    s = StartSwitchState()
+    flight_started(s)  # by submit, the switch low
+    assert _run(s, [(0.1 * k, 0.0) for k in range(30)]) == []  # low all along: flies on
+    assert _run(s, [(3.0, 1.0), (3.1, 0.0)]) == [(3.1, SwitchAction.LAND)]
+    s2 = StartSwitchState()
+    _run(s2, [(0.0, 0.0), (0.1, 1.0), (0.7, 1.0)])
+    flight_started(s2, by_switch=True)  # the switch started it, then went low while connecting
+    assert _run(s2, [(1.0, 0.0)]) == [(1.0, SwitchAction.LAND)]
+
+
 def test_peer_credentials_on_a_real_socket_pair_and_the_rule() -> None:
     a, b = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
     try:
