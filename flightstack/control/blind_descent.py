@@ -50,6 +50,8 @@ from flightstack.core.types import ImuSample, RangeSample
 G_M_S2 = 9.80665
 #: the PX4FLOW sonar's failure value is 0 m: at or below this a reading is no reading
 FAILURE_DISTANCE_M = 0.05
+#: a reading held longer than this gives no sonar rate (about 1.5 periods of a 10 Hz sonar) [s]
+REPEAT_HOLD_S = 0.15
 #: one reading held exactly this long (above the minimum range): the sonar is stuck [s] (a PX4FLOW
 #: repeats its last sonar reading in every flow message between sonar updates: a time, not a count)
 STUCK_S = 0.4
@@ -265,11 +267,16 @@ class BlindDescent:
             if valid:
                 height = h
                 self._last_valid_sonar_s = t_s
-                if self._h_prev is not None and rng.timestamp_s > self._h_prev[0]:
+                held_s = rng.timestamp_s - self._same_since
+                if held_s > REPEAT_HOLD_S:
+                    # the same reading again (a PX4FLOW repeats it between sonar updates): a rate
+                    # of 0 from it would pull the speed towards a stop that is not measured
+                    self._vz_sonar = None
+                elif self._h_prev is not None and rng.timestamp_s > self._h_prev[0] and h != self._h_prev[1]:
                     vz_s = -(h - self._h_prev[1]) / (rng.timestamp_s - self._h_prev[0])
                     if abs(vz_s) < 3.0:
                         self._vz_sonar = vz_s
-                if self._h_prev is None or rng.timestamp_s > self._h_prev[0]:
+                if self._h_prev is None or (rng.timestamp_s > self._h_prev[0] and h != self._h_prev[1]):
                     self._h_prev = (rng.timestamp_s, h)
             else:
                 self._h_prev = None
