@@ -342,3 +342,46 @@ def test_r1_sigterm_in_the_air_on_asctec_hands_over_without_a_motor_stop(tmp_pat
     # no motor-stop sequence from the stack in the air: the only motor toggle is the arming one
     assert rep["motor_toggles"] <= 1, rep
     assert rep["auto_land"], rep  # the vehicle landed itself (no pilot), not dropped
+
+
+@pytest.mark.timeout(150)
+def test_r1_max_duration_in_the_air_on_px4_sends_no_disarm(tmp_path: Path) -> None:
+    # before: on a real PX4 SITL, --max-duration ended in a disarm attempt in the air (PX4
+    # refused it). Against the simulated PX4 vehicle (its event log records every command).
+    sys.path.insert(0, str(REPO / "tests" / "integration" / "px4"))
+    from drivers.px4_watchdog import free_udp_port
+
+    p, q = free_udp_port(), free_udp_port()
+    ev_log = tmp_path / "vehicle.jsonl"
+    env = dict(os.environ, PYTHONPATH=str(REPO), MAVLINK20="1")
+    veh = subprocess.Popen(
+        [sys.executable, "-m", "sim_backend.mavlink_vehicle", "--mavlink", f"udpout:127.0.0.1:{p}",
+         "--flow", f"udpout:127.0.0.1:{q}", "--event-log", str(ev_log)],
+        cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    log = tmp_path / "px4.csv"
+    try:
+        r = subprocess.run(
+            [*FLIGHTSTACK, "run", "missions/paper/case2_hover.yaml", "--backend", f"px4:udpin://127.0.0.1:{p}",
+             "--flow", f"udpin:127.0.0.1:{q}", "--log", str(log), "--quiet", "--max-duration", "8"],
+            cwd=REPO, env=env, capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
+        time.sleep(1.0)
+    finally:
+        if veh.poll() is None:
+            veh.send_signal(signal.SIGTERM)
+            try:
+                veh.wait(10.0)
+            except subprocess.TimeoutExpired:
+                veh.kill()
+    assert r.returncode == 1, r.stdout + r.stderr
+    with Path(str(log) + ".events.csv").open(newline="") as fh:
+        events = list(csv.DictReader(fh))
+    assert any(e["event"] == "safe_path" and "never disarm" in e["detail"] for e in events), events[-8:]
+    recs = [json.loads(line) for line in ev_log.read_text().splitlines() if line.strip()]
+    truth = [x for x in recs if x["event"] == "truth"]
+    assert truth and min(x["pos"][2] for x in truth) < -0.5  # it flew
+    for c in recs:
+        if c["event"] == "command" and c.get("command") == 400 and c.get("p1") == 0.0:
+            before = [x for x in truth if x["mono_s"] <= c["mono_s"]]
+            assert not before or before[-1]["pos"][2] > -0.1, f"disarm commanded in the air: {c}"
