@@ -302,7 +302,8 @@ class SimBackend:
         if t0 is None:
             return
         mt = flight_t_s - t0
-        while self._pilot_idx < len(self._pilot) and self._pilot[self._pilot_idx].t_s <= mt:
+        pilot = self._pilot
+        while self._pilot_idx < len(pilot) and pilot[self._pilot_idx].t_s <= mt:
             act = self._pilot[self._pilot_idx]
             self._pilot_idx += 1
             self._script_changed = True
@@ -314,6 +315,11 @@ class SimBackend:
                 self._stick = PilotAction(act.t_s, "release")
             elif act.action == "sticks":
                 self._stick = act
+        if not self._faults and not self._active_windows:
+            # no fault scripted (the common flight): nothing to open or close
+            if self._released:
+                self._fly_pilot()
+            return
         windows = {f.name: f for f in self._faults if f.start_s <= mt < f.end_s}
         if windows != self._active_windows:
             self._script_changed = True
@@ -352,22 +358,22 @@ class SimBackend:
         )
 
     def _publish(self, flight_t_s: float) -> None:
-        batch = self.sim.take_samples()
+        b_imu, b_flow, b_range, b_bat = self.sim.take_sample_lists()
         off = self._t_start_s
-        if batch.imu:
-            self.imu.publish(_shift_imu(batch.imu[-1], off))
-            self._counts["imu"] += len(batch.imu)
-        if batch.flow:
-            for f in batch.flow:
+        if b_imu:
+            self.imu.publish(_shift_imu(b_imu[-1], off))
+            self._counts["imu"] += len(b_imu)
+        if b_flow:
+            for f in b_flow:
                 self.flow.publish(_shift(f, off))
-            self._counts["flow"] += len(batch.flow)
-        if batch.range:
-            for r in batch.range:
+            self._counts["flow"] += len(b_flow)
+        if b_range:
+            for r in b_range:
                 self.range.publish(_shift(r, off))
-            self._counts["range"] += len(batch.range)
-        if batch.battery:
-            self.battery.publish(_shift(batch.battery[-1], off))
-            self._counts["battery"] += len(batch.battery)
+            self._counts["range"] += len(b_range)
+        if b_bat:
+            self.battery.publish(_shift(b_bat[-1], off))
+            self._counts["battery"] += len(b_bat)
         if flight_t_s >= self._next_rc_s or self._rc_dirty:
             self._rc_dirty = False
             self._next_rc_s = flight_t_s + 1.0 / RC_RATE_HZ

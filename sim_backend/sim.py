@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -191,6 +192,8 @@ _T_EPS_S = 1e-9
 _STEP_EPS = 1e-6  # fraction of a step: t_s = 0.003 is step 3, not 4 (0.003 * 1000 = 3.0000000000000004)
 
 _FORCE_AXES = {"force_x": 0, "force_y": 1, "force_z": 2}
+_isfinite = math.isfinite
+_ceil = math.ceil
 
 
 class Simulation:
@@ -301,6 +304,10 @@ class Simulation:
         self._FS = np.zeros(NFS)
         self._S = np.zeros(NS)
         self._I = np.zeros(NI, dtype=np.int64)
+        # memoryviews of the same buffers: the per-tick reads and writes below go through these
+        # (a Python int/float per element, no numpy scalar boxing); the arrays stay the kernel's
+        self._Iv: Any = memoryview(self._I)  # type: ignore[arg-type]
+        self._Sv: Any = memoryview(self._S)  # type: ignore[arg-type]
         S = self._S
         S[S_MASS] = true.mass_kg
         S[S_SONAR_LAST] = -1.0
@@ -392,28 +399,33 @@ class Simulation:
     @property
     def t_s(self) -> float:
         """Sim time, s (0 at construction)."""
-        return int(self._I[I_STEP]) / self._rate_hz
+        return self._Iv[I_STEP] / self._rate_hz
 
     def advance_to(self, t_s: float) -> None:
         """Step the plant (fixed ``plant_dt_s`` steps) up to the first step at or after ``t_s``.
         Times in the past are a no-op."""
-        if not math.isfinite(t_s):
+        if not _isfinite(t_s):
             raise ValueError(f"advance_to needs a finite time, got {t_s!r}")
-        target = math.ceil(t_s * self._rate_hz - _STEP_EPS)
+        target = _ceil(t_s * self._rate_hz - _STEP_EPS)
+        Iv = self._Iv
+        step = Iv[I_STEP]
+        if step >= target:
+            return
         I = self._I
-        while int(I[I_STEP]) < target:
-            n = min(target - int(I[I_STEP]), MAX_BATCH_STEPS)
-            if self._nrm.shape[0] - int(I[I_NRM]) < n * NRM_PER_STEP:
+        while step < target:
+            n = min(target - step, MAX_BATCH_STEPS)
+            if self._nrm.shape[0] - Iv[I_NRM] < n * NRM_PER_STEP:
                 self._nrm = np.concatenate(
-                    (self._nrm[int(I[I_NRM]) :], self._rng.standard_normal(NOISE_BLOCK))
+                    (self._nrm[Iv[I_NRM] :], self._rng.standard_normal(NOISE_BLOCK))
                 )
-                I[I_NRM] = 0
+                Iv[I_NRM] = 0
             rows = self._run_steps(
                 n, self._S, I, self._P, self._FP, self._FS, self._D, self._nrm, self._out, self._work
             )
             if rows:
                 self._queue(self._out[:rows].tolist())
-        if I[I_DROPPED_NRM]:
+            step = Iv[I_STEP]
+        if Iv[I_DROPPED_NRM]:
             raise RuntimeError("simulator noise buffer ran dry (NRM_PER_STEP too small)")
 
     def _queue(self, rows: list[list[float]]) -> None:
@@ -438,31 +450,74 @@ class Simulation:
 
     def take_samples(self) -> SensorBatch:
         """Samples whose latency has elapsed by now and that were not handed out before."""
-        now = self.t_s + _T_EPS_S
-        out: list[list[object]] = [[], [], [], []]
-        for q, lst in zip(self._pending, out, strict=True):
-            while q and q[0][0] <= now:
-                lst.append(q.popleft()[1])
-        return SensorBatch(imu=out[0], flow=out[1], range=out[2], battery=out[3])  # type: ignore[arg-type]
+        imu, flow, rng, bat = self.take_sample_lists()
+        return SensorBatch(imu, flow, rng, bat)
+
+    def take_sample_lists(
+        self,
+    ) -> tuple[list[ImuSample], list[FlowSample], list[RangeSample], list[BatterySample]]:
+        """:meth:`take_samples` as a plain tuple ``(imu, flow, range, battery)`` (the lockstep
+        backend's per-tick form: no batch object)."""
+        now = self._Iv[I_STEP] / self._rate_hz + _T_EPS_S
+        q_imu, q_flow, q_range, q_bat = self._pending
+        imu: list[object] = []
+        while q_imu and q_imu[0][0] <= now:
+            imu.append(q_imu.popleft()[1])
+        flow: list[object] = []
+        while q_flow and q_flow[0][0] <= now:
+            flow.append(q_flow.popleft()[1])
+        rng: list[object] = []
+        while q_range and q_range[0][0] <= now:
+            rng.append(q_range.popleft()[1])
+        bat: list[object] = []
+        while q_bat and q_bat[0][0] <= now:
+            bat.append(q_bat.popleft()[1])
+        return imu, flow, rng, bat  # type: ignore[return-value]
 
     # ------------------------------------------------------------------ commands
     def command_motors(self, rotor_speed_rad_s: tuple[float, float, float, float]) -> None:
         """Rotor speed commands (rotors 1 front, 2 right, 3 rear, 4 left), rad/s, clamped to the
         rotor limits; switches to motor mode. Ignored while disarmed; a malformed or non-finite
         command is dropped and counted (:attr:`rejected_commands`)."""
-        if not self._I[I_ARMED]:
+        Iv = self._Iv
+        if not Iv[I_ARMED]:
             return
-        try:
-            w = [float(c) for c in rotor_speed_rad_s]
-        except (TypeError, ValueError):
-            self._rejected += 1
-            return
-        if len(w) != 4 or not all(math.isfinite(c) for c in w):
+        w = rotor_speed_rad_s
+        if not (
+            w.__class__ is tuple and len(w) == 4 and w[0].__class__ is float and w[1].__class__ is float
+            and w[2].__class__ is float and w[3].__class__ is float
+        ):  # the hot path (every attitude tick) is a tuple of four exact floats
+            w = self._rotor_floats(rotor_speed_rad_s)  # type: ignore[assignment]
+            if w is None:
+                return
+        w1, w2, w3, w4 = w
+        if not (_isfinite(w1) and _isfinite(w2) and _isfinite(w3) and _isfinite(w4)):
             self._rejected += 1
             return
         lo, hi = self._wmin, self._wmax
-        self._S[S_CMD : S_CMD + 4] = [min(hi, max(lo, c)) for c in w]
-        self._I[I_MODE] = MODE_MOTOR
+        # min(hi, max(lo, c)), written out
+        Sv = self._Sv
+        c = w1 if w1 > lo else lo
+        Sv[S_CMD] = c if c < hi else hi
+        c = w2 if w2 > lo else lo
+        Sv[S_CMD + 1] = c if c < hi else hi
+        c = w3 if w3 > lo else lo
+        Sv[S_CMD + 2] = c if c < hi else hi
+        c = w4 if w4 > lo else lo
+        Sv[S_CMD + 3] = c if c < hi else hi
+        Iv[I_MODE] = MODE_MOTOR
+
+    def _rotor_floats(self, rotor_speed_rad_s: object) -> list[float] | None:
+        """Four rotor speeds as floats, or None (counted as rejected) if they are not that."""
+        try:
+            w = [float(c) for c in rotor_speed_rad_s]  # type: ignore[attr-defined]
+        except (TypeError, ValueError):
+            self._rejected += 1
+            return None
+        if len(w) != 4:
+            self._rejected += 1
+            return None
+        return w
 
     def command_attitude(
         self,
@@ -621,18 +676,19 @@ class Simulation:
 
     # ------------------------------------------------------------------ truth and status
     def truth(self) -> TruthSample:
-        S = self._S
+        S = self._Sv  # plain floats
+        Iv = self._Iv
         roll, pitch, yaw = quat_to_euler(S[X_Q], S[X_Q + 1], S[X_Q + 2], S[X_Q + 3])
         return TruthSample(
-            timestamp_s=self.t_s,
-            pos_ned_m=(float(S[X_POS]), float(S[X_POS + 1]), float(S[X_POS + 2])),
-            vel_ned_m_s=(float(S[X_VEL]), float(S[X_VEL + 1]), float(S[X_VEL + 2])),
-            roll_rad=float(roll),
-            pitch_rad=float(pitch),
-            yaw_rad=float(yaw),
-            rate_frd_rad_s=(float(S[X_W]), float(S[X_W + 1]), float(S[X_W + 2])),
-            on_ground=bool(self._I[I_ON_GROUND]),
-            hard_landing=bool(self._I[I_HARD]),
+            Iv[I_STEP] / self._rate_hz,
+            (S[X_POS], S[X_POS + 1], S[X_POS + 2]),
+            (S[X_VEL], S[X_VEL + 1], S[X_VEL + 2]),
+            roll,
+            pitch,
+            yaw,
+            (S[X_W], S[X_W + 1], S[X_W + 2]),
+            Iv[I_ON_GROUND] != 0,
+            Iv[I_HARD] != 0,
         )
 
     @property
@@ -648,7 +704,7 @@ class Simulation:
     @property
     def hard_landing(self) -> bool:
         """Latched: some touchdown was faster than ``hard_landing_speed_m_s``."""
-        return bool(self._I[I_HARD])
+        return self._Iv[I_HARD] != 0
 
     @property
     def hard_landing_touchdown_speed_m_s(self) -> float:
@@ -666,16 +722,16 @@ class Simulation:
 
     @property
     def on_ground(self) -> bool:
-        return bool(self._I[I_ON_GROUND])
+        return self._Iv[I_ON_GROUND] != 0
 
     @property
     def armed(self) -> bool:
-        return bool(self._I[I_ARMED])
+        return self._Iv[I_ARMED] != 0
 
     @property
     def attitude_mode(self) -> bool:
         """True while the vehicle firmware flies attitude setpoints."""
-        return int(self._I[I_MODE]) == MODE_ATTITUDE
+        return self._Iv[I_MODE] == MODE_ATTITUDE
 
     @property
     def rotor_speed_rad_s(self) -> tuple[float, float, float, float]:

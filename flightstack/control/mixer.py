@@ -23,6 +23,9 @@ from typing import NamedTuple
 from flightstack.control.params import NominalVehicle
 from flightstack.core.errors import ControlInputError
 
+_sqrt = math.sqrt
+_isfinite = math.isfinite
+
 
 class MixerOutput(NamedTuple):
     """Rotor speeds [rad/s] (rotors 1..4) and what they deliver (eq 2)."""
@@ -95,8 +98,13 @@ class Mixer:
     ) -> MixerOutput:
         """As ``mix``, plus the thrust and torques the speeds deliver and a saturation flag."""
         w, sat = self._mix(thrust_n, tau_roll_nm, tau_pitch_nm, tau_yaw_nm)
-        f, tr, tp, ty = self.forward(w)
-        return MixerOutput(w, f, tr, tp, ty, sat)
+        # forward(w), inline (this runs on every attitude tick)
+        w1, w2, w3, w4 = w
+        kf = self._kf
+        f1, f2, f3, f4 = kf * w1 * w1, kf * w2 * w2, kf * w3 * w3, kf * w4 * w4
+        return MixerOutput(
+            w, f1 + f2 + f3 + f4, self._l * (f4 - f2), self._l * (f1 - f3), self._c * (f2 + f4 - f1 - f3), sat
+        )
 
     def forward(
         self, rotor_speed_rad_s: tuple[float, float, float, float]
@@ -110,7 +118,7 @@ class Mixer:
     def _mix(
         self, thrust_n: float, tau_roll_nm: float, tau_pitch_nm: float, tau_yaw_nm: float
     ) -> tuple[tuple[float, float, float, float], bool]:
-        if not math.isfinite(thrust_n + tau_roll_nm + tau_pitch_nm + tau_yaw_nm):
+        if not _isfinite(thrust_n + tau_roll_nm + tau_pitch_nm + tau_yaw_nm):
             bad = [
                 f"{n}={v!r}"
                 for n, v in (
@@ -162,8 +170,13 @@ class Mixer:
         f4 = t + rr + yq
         ikf = self._inv_kf
         wmin, wmax = self._wmin, self._wmax
-        w = []
-        for fi in (f1, f2, f3, f4):
-            wi = math.sqrt(fi * ikf) if fi > 0.0 else 0.0
-            w.append(wmin if wi < wmin else (wmax if wi > wmax else wi))
-        return (w[0], w[1], w[2], w[3]), sat
+        # per rotor: sqrt(f / kf) clamped to [wmin, wmax] (unrolled)
+        w1 = _sqrt(f1 * ikf) if f1 > 0.0 else 0.0
+        w1 = wmin if w1 < wmin else (wmax if w1 > wmax else w1)
+        w2 = _sqrt(f2 * ikf) if f2 > 0.0 else 0.0
+        w2 = wmin if w2 < wmin else (wmax if w2 > wmax else w2)
+        w3 = _sqrt(f3 * ikf) if f3 > 0.0 else 0.0
+        w3 = wmin if w3 < wmin else (wmax if w3 > wmax else w3)
+        w4 = _sqrt(f4 * ikf) if f4 > 0.0 else 0.0
+        w4 = wmin if w4 < wmin else (wmax if w4 > wmax else w4)
+        return (w1, w2, w3, w4), sat

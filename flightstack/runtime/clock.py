@@ -130,13 +130,15 @@ class LockstepClock:
         target = self.now_s + dt_s
         periodic = self._periodic
         if periodic:
-            eps = 1e-9
+            hooks = self._hooks
+            limit = target + 1e-9
             while True:
                 p = min(periodic, key=_next_s) if len(periodic) > 1 else periodic[0]
                 t = p.next_s
-                if t > target + eps:
+                if t > limit:
                     break
-                self._run_hooks(t)
+                for hook in hooks:
+                    hook(t)
                 self.now_s = t
                 p.k += 1
                 p.next_s = p.t0_s + p.k * p.period_s

@@ -43,17 +43,19 @@ class LoopStats:
         self._idx = 0
 
     def tick(self, start_s: float, deadline_s: float, exec_s: float = 0.0, age_s: float = 0.0) -> None:
-        lateness = start_s - deadline_s
-        if lateness > self.period_s:
+        period = self.period_s
+        if start_s - deadline_s > period:
             self.missed += 1
-        if exec_s > self.period_s:
+        if exec_s > period:
             self.overruns += 1
-        if self.ticks == 0:
+        ticks = self.ticks
+        if ticks == 0:
             self._first_s = start_s
-        elif self.ticks > 0:
-            self._ring[self._idx % self._ring_n] = (start_s - self.last_tick_s) - self.period_s
-            self._idx += 1
-        self.ticks += 1
+        else:
+            idx = self._idx
+            self._ring[idx % self._ring_n] = (start_s - self.last_tick_s) - period
+            self._idx = idx + 1
+        self.ticks = ticks + 1
         self.last_tick_s = start_s
         if age_s > self.max_age_s:
             self.max_age_s = age_s
