@@ -42,6 +42,12 @@ test-px4-dds: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/flightstack bench --markdown docs/benchmarks.md
 
+# The cross-plant table (flightstack/bench_peer.py): our cascade inside RotorPy beside RotorPy's
+# SE3; needs the bench extra (RotorPy). About 35 flights of 60 s: tens of minutes on 2 cores.
+bench-peer: $(STAMP)
+	@$(BIN)/python -c "import rotorpy" 2>/dev/null || $(BIN)/python -m pip install -q -e ".[bench]"
+	nice -n 10 $(BIN)/python -m flightstack.bench_peer --markdown docs/benchmarks.md
+
 lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy flightstack drivers sim_backend

@@ -202,6 +202,9 @@ def build_parser() -> argparse.ArgumentParser:
     from flightstack.sweep.cli import add_parser as add_sweep_parser
 
     add_sweep_parser(sub)
+    from flightstack.tune.cli import add_parser as add_tune_parser
+
+    add_tune_parser(sub)
     return p
 
 
@@ -265,6 +268,10 @@ def _dispatch(args: argparse.Namespace) -> int:
         from flightstack.sweep.cli import sweep_main
 
         return sweep_main(args)
+    if args.command == "tune":
+        from flightstack.tune.cli import tune_main
+
+        return tune_main(args)
     if args.command in ("standby", "submit", "status", "abort", "pilot", "logs"):
         return _standby_commands(args)
     raise ConfigError(f"unknown command {args.command!r}")

@@ -8,6 +8,14 @@ disturbance cases are explicit arguments: an angle added to the roll/pitch refer
 III(a), Case V: "added to the x and y controllers' outputs") and a torque added to the
 attitude controller's output (Case III(b)).
 
+Reference rates (``feedforward: full``): the position step's ``roll/pitch/yaw_rate_ref_rad_s``
+reach the attitude loop as its reference rates. ``AttitudeController`` forms
+``e_dot = r_dot - omega`` with ``r_dot = 0`` when ``attitude_ref_derivative`` is ``"zero"``, so
+handing it ``omega - r_dot,ff`` as the measured rate gives exactly ``e_dot = r_dot,ff - omega``
+(``attitude_rate_ff_step``, which the runtime can call the same way). With the ``"filtered"``
+reference derivative the filter already supplies ``r_dot`` and the feed-forward rates are not
+added twice.
+
 The attitude step feeds the mixer's delivered torques back to the attitude channels'
 anti-windup (``AttitudeController.report_achieved``), so a mixer that gives up yaw does not wind
 the yaw integrator up.
@@ -45,7 +53,17 @@ class Cascade:
         Loop periods [s] (0.01 and 0.002 in the runtime).
     """
 
-    __slots__ = ("position", "attitude", "mixer", "_roll_ref", "_pitch_ref", "_yaw_ref", "_thrust")
+    __slots__ = (
+        "position",
+        "attitude",
+        "mixer",
+        "_roll_ref",
+        "_pitch_ref",
+        "_yaw_ref",
+        "_thrust",
+        "_rate_ff",
+        "_use_rate_ff",
+    )
 
     def __init__(
         self, params: ControlParams, vehicle: NominalVehicle, position_dt_s: float, attitude_dt_s: float
@@ -55,6 +73,8 @@ class Cascade:
         self.mixer = Mixer(vehicle)
         self._roll_ref = self._pitch_ref = self._yaw_ref = 0.0
         self._thrust = self.position.hover_thrust_n
+        self._rate_ff = (0.0, 0.0, 0.0)
+        self._use_rate_ff = params.feedforward == "full" and params.attitude_ref_derivative == "zero"
 
     @property
     def references(self) -> tuple[float, float, float, float]:
@@ -67,6 +87,7 @@ class Cascade:
         self.attitude.reset()
         self._roll_ref = self._pitch_ref = self._yaw_ref = 0.0
         self._thrust = self.position.hover_thrust_n
+        self._rate_ff = (0.0, 0.0, 0.0)
 
     def engage(self, est: StateEstimate, thrust_n: float, roll_rad: float, pitch_rad: float) -> None:
         """Bumpless start of both loops from the current thrust [N] and attitude [rad]."""
@@ -87,7 +108,15 @@ class Cascade:
         self._pitch_ref = out.pitch_ref_rad + pitch_ref_offset_rad
         self._yaw_ref = out.yaw_ref_rad
         self._thrust = out.thrust_n
+        if self._use_rate_ff:
+            self._rate_ff = (out.roll_rate_ref_rad_s, out.pitch_rate_ref_rad_s, out.yaw_rate_ref_rad_s)
         return out
+
+    @property
+    def rate_feedforward(self) -> tuple[float, float, float]:
+        """Reference rates [rad/s] (roll, pitch, yaw) the attitude loop flies on (zeros unless
+        ``feedforward: full`` with the ``zero`` reference derivative)."""
+        return self._rate_ff
 
     def attitude_step(
         self,
@@ -104,10 +133,10 @@ class Cascade:
         ``tau_offset_nm`` (roll, pitch, yaw) [N m] is added to the controller's torques before
         the mixer (Case III(b)); the anti-windup is told only the controller's own share.
         """
-        out = self.attitude.step(
-            self._roll_ref,
-            self._pitch_ref,
-            self._yaw_ref,
+        out = attitude_rate_ff_step(
+            self.attitude,
+            (self._roll_ref, self._pitch_ref, self._yaw_ref),
+            self._rate_ff,
             roll_rad,
             pitch_rad,
             yaw_rad,
@@ -122,3 +151,35 @@ class Cascade:
         if m.saturated:
             self.attitude.report_achieved(m.tau_roll_nm - dr, m.tau_pitch_nm - dp, m.tau_yaw_nm - dy)
         return CascadeAttitudeOutput(out, m.rotor_speed_rad_s, m.saturated)
+
+
+def attitude_rate_ff_step(
+    attitude: AttitudeController,
+    refs_rad: tuple[float, float, float],
+    rate_refs_rad_s: tuple[float, float, float],
+    roll_rad: float,
+    pitch_rad: float,
+    yaw_rad: float,
+    rate_x_rad_s: float,
+    rate_y_rad_s: float,
+    rate_z_rad_s: float,
+) -> AttitudeOutput:
+    """One attitude step with reference rates [rad/s] (roll, pitch, yaw) as feed-forward.
+
+    The controller's error rate is ``r_dot - omega`` with its own ``r_dot`` (zero in the ``zero``
+    reference-derivative mode), so passing ``omega - r_dot,ff`` as the measured rate makes it
+    ``r_dot,ff - omega``. Small-angle model of the paper: Euler rates = body rates (eqs 3-5).
+    Pass zeros to get the plain step.
+    """
+    pr, qr, rr = rate_refs_rad_s
+    return attitude.step(
+        refs_rad[0],
+        refs_rad[1],
+        refs_rad[2],
+        roll_rad,
+        pitch_rad,
+        yaw_rad,
+        rate_x_rad_s - pr,
+        rate_y_rad_s - qr,
+        rate_z_rad_s - rr,
+    )

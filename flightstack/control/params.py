@@ -42,6 +42,17 @@ Parameter sets (``PARAM_SETS``, ``get_params``):
     270 N per unit, so the z PID is the PID form of the ``paper`` z UDE (the paper flew z with a
     PID in every case, and the first-order UDE is that PID). Everything else as ``paper``.
     Select the baseline with ``get_params("paper_case5", {"position_law": "pid"})``.
+
+``tuned_hummingbird``
+    Chosen by ``flightstack tune`` (flightstack/tune/) by flying: the values, the command, seed
+    and cost that produced them live in ``flightstack/control/tuned_sets.py``, which the tuner
+    writes. Feed-forward ``full`` (reference acceleration through the thrust-vector inverse, jerk
+    into the attitude loop's reference rates), x/y ``b = 1/g`` and attitude ``b = I`` (the
+    physical input gains, so lambda, k and T carry the loop shape) and a z ``b`` of its own. Its
+    PID entries are the tracking PID: the PID equivalent of the tuned UDE channel
+    (``pid_equivalent``) with the reference velocity weighted in (``ref_rate_weight`` 1); with
+    ``position_law: pid`` and the ``full`` feed-forward it is what a user would pick instead of
+    the UDE (docs/control.md).
 """
 
 from __future__ import annotations
@@ -58,7 +69,7 @@ G_STANDARD_M_S2 = 9.80665
 
 UDE_FILTERS = ("first_order", "internal_model")
 LAWS = ("ude", "pid")
-FEEDFORWARDS = ("paper", "physical")
+FEEDFORWARDS = ("paper", "physical", "full")
 REF_DERIVATIVES = ("zero", "filtered")
 AXES = ("roll", "pitch", "yaw", "x", "y", "z")
 
@@ -334,6 +345,32 @@ _PAPER_CASE5 = dataclasses.replace(
 PARAM_SETS: dict[str, ControlParams] = {"paper": _PAPER, "paper_case5": _PAPER_CASE5}
 
 
+def tracking_pid(ude: UdeAxisParams) -> PidAxisParams:
+    """The tracking PID of a UDE channel: its PID equivalent (eq 46/47) with the reference rate
+    weighted in, so it differs from the UDE only in having no uncertainty estimate."""
+    kp, ki, kd = ude.pid_equivalent()
+    return PidAxisParams(kp=kp, ki=ki, kd=kd, ref_rate_weight=1.0)
+
+
+def params_from_values(values: dict[str, Any], base: ControlParams | None = None) -> ControlParams:
+    """A set from ``{"<axis>.<field>": value, "<top-level field>": value}`` over ``base``
+    (``paper`` by default), each axis's PID made the tracking PID of its UDE channel."""
+    params = base if base is not None else _PAPER
+    for key, value in values.items():
+        params = _replace(params, key, key.split("."), value)
+    axes: dict[str, Any] = {a: AxisParams(ude=params.axis(a).ude, pid=tracking_pid(params.axis(a).ude)) for a in AXES}
+    return dataclasses.replace(params, **axes)
+
+
+def _register_tuned() -> None:
+    try:
+        from flightstack.control.tuned_sets import TUNED_SETS
+    except ImportError:  # the tuner has not written one yet
+        return
+    for name, entry in TUNED_SETS.items():
+        PARAM_SETS[name] = params_from_values(dict(entry["values"]))
+
+
 def _coerce(key: str, old: Any, value: Any) -> Any:
     if isinstance(old, str):
         if not isinstance(value, str):
@@ -377,7 +414,7 @@ def get_params(name: str, overrides: dict[str, Any] | None = None) -> ControlPar
     Parameters
     ----------
     name : str
-        ``"paper"`` or ``"paper_case5"``.
+        ``"paper"``, ``"paper_case5"`` or ``"tuned_hummingbird"``.
     overrides : dict, optional
         Keys ``"<axis>.<field>"`` (``"x.lambda_per_s"``, ``"z.kp"``; the law is found from the
         field name, or say it: ``"x.ude.b"``) or top-level fields (``"max_tilt_rad"``,
@@ -396,3 +433,6 @@ def get_params(name: str, overrides: dict[str, Any] | None = None) -> ControlPar
             raise ConfigError(f"parameter keys must be non-empty strings, got {key!r}")
         params = _replace(params, key, key.split("."), value)
     return params
+
+
+_register_tuned()

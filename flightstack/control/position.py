@@ -16,7 +16,14 @@ Channels x, y, z, each ``xi_ddot = a + D`` after eq 24's signs (``e = xi_r - xi`
 
 Feed-forward (``params.feedforward``): ``"paper"`` puts ``xi_r_ddot`` inside the braces as eq 47
 prints (so it is scaled by the small b: weak); ``"physical"`` adds the tilt ``a_ref/g`` (and
-``F_ff = m (g - a_z,ref)/(cos(phi) cos(theta))``) instead, taking it out of the braces.
+``F_ff = m (g - a_z,ref)/(cos(phi) cos(theta))``) instead, taking it out of the braces (the
+nonaffine inverse of the thrust-vector map, to first order in the tilt). ``"full"`` is
+``"physical"`` plus the derivative of that tilt feed-forward: the reference jerk (the backward
+difference of ``a_ref`` over one position period, limited to ``JERK_ABS_MAX_M_S3`` per axis so a
+step in acceleration cannot command a huge rate) through the same tilt map gives roll and pitch
+*rate* references, and the reference yaw rate passes through; the attitude loop flies them as
+its reference rates (``Cascade`` shows how). Without it the attitude loop sees a ramping angle
+reference with zero reference rate and lags it by its own velocity error.
 
 Every input used is checked; a non-finite one raises ``ControlInputError`` before any state
 changes. Runs at the position-loop rate it was built for (100 Hz in the runtime).
@@ -52,7 +59,16 @@ class PositionOutput(NamedTuple):
     ude_y_m_s2: float
     ude_z_m_s2: float
     saturated: bool
+    #: reference angle rates [rad/s] from the jerk feed-forward (``feedforward: full``; else 0)
+    roll_rate_ref_rad_s: float = 0.0
+    pitch_rate_ref_rad_s: float = 0.0
+    yaw_rate_ref_rad_s: float = 0.0
 
+
+# Largest reference jerk per axis the ``full`` feed-forward passes on [m/s^3]: a smooth
+# trajectory of the shipped missions stays below about 5; a waypoint corner's acceleration step
+# would otherwise become a 1-tick rate spike of tens of rad/s.
+JERK_ABS_MAX_M_S3 = 20.0
 
 _REF_FIELDS = ("x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "ax_m_s2", "ay_m_s2", "az_m_s2", "yaw_rad")
 _EST_FIELDS = ("x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "roll_rad", "pitch_rad", "yaw_rad")
@@ -83,6 +99,8 @@ class PositionController:
         "_g",
         "_inv_g",
         "_physical",
+        "_full",
+        "_a_prev",
         "_fmin",
         "_fmax",
         "_tmax",
@@ -105,7 +123,9 @@ class PositionController:
         self._g = vehicle.g
         self._inv_g = 1.0 / vehicle.g
         self._mg = vehicle.mass_kg * vehicle.g
-        self._physical = params.feedforward == "physical"
+        self._physical = params.feedforward in ("physical", "full")
+        self._full = params.feedforward == "full"
+        self._a_prev: tuple[float, float] | None = None
         self._fmin = params.thrust_min_n
         self._fmax = params.thrust_max_n
         self._tmax = params.max_tilt_rad
@@ -124,6 +144,7 @@ class PositionController:
         self._cy.reset()
         self._cz.reset()
         self._pending = None
+        self._a_prev = None
 
     def engage(self, est: StateEstimate, thrust_n: float, roll_rad: float, pitch_rad: float) -> None:
         """Bumpless start: the next ``step`` outputs this thrust [N] and these roll/pitch [rad]
@@ -141,6 +162,7 @@ class PositionController:
                 raise ControlInputError(f"{name} must be finite, got {v!r}")
         self._check(est, _EST_FIELDS, "estimate")
         self._pending = (thrust_n, roll_rad, pitch_rad)
+        self._a_prev = None
 
     def step(self, ref: Reference, est: StateEstimate) -> PositionOutput:
         """One position-loop tick.
@@ -263,8 +285,35 @@ class PositionController:
             cx._commit(ux)
             cy._commit(uy)
         yaw_r = (ryaw + math.pi) % TWO_PI - math.pi
+        if not self._full:
+            return PositionOutput(
+                roll_r, pitch_r, yaw_r, f, cx.lumped_estimate, cy.lumped_estimate, cz.lumped_estimate, sat
+            )
+        # --- jerk feed-forward: d/dt of the tilt feed-forward a_ref/g through the same map
+        prev = self._a_prev
+        self._a_prev = (rax, ray)
+        p_rate = r_rate = 0.0
+        if prev is not None and n2 <= self._tmax2:
+            jm, inv_dt = JERK_ABS_MAX_M_S3, 1.0 / self.dt_s
+            jx = min(jm, max(-jm, (rax - prev[0]) * inv_dt)) * self._inv_g
+            jy = min(jm, max(-jm, (ray - prev[1]) * inv_dt)) * self._inv_g
+            p_rate = -k * (cpsi * jx + spsi * jy) / cphi
+            r_rate = k * (-spsi * jx + cpsi * jy)
+        yaw_rate = ref.yaw_rate_rad_s
+        if not math.isfinite(yaw_rate) or abs(yaw_rate) > INPUT_ABS_MAX:
+            yaw_rate = 0.0
         return PositionOutput(
-            roll_r, pitch_r, yaw_r, f, cx.lumped_estimate, cy.lumped_estimate, cz.lumped_estimate, sat
+            roll_r,
+            pitch_r,
+            yaw_r,
+            f,
+            cx.lumped_estimate,
+            cy.lumped_estimate,
+            cz.lumped_estimate,
+            sat,
+            r_rate,
+            p_rate,
+            yaw_rate,
         )
 
     @property

@@ -84,7 +84,7 @@ __all__ = ["load_mission", "parse_mission", "MissionSpec", "nominal_trajectory",
 
 NAME_RE = re.compile(r"[A-Za-z0-9_.\-]+")
 DETAIL_RE = re.compile(r"[A-Za-z0-9_.:>\- ]*[A-Za-z0-9_]")  # event detail text to look for
-OVERRIDE_RE = re.compile(r"(x|y|z|roll|pitch|yaw)\.[a-z][a-z0-9_]*")
+OVERRIDE_RE = re.compile(r"(x|y|z|roll|pitch|yaw)\.[A-Za-z][A-Za-z0-9_]*")  # T_s, Q: as the sets spell them
 _LIMIT_KEYS = ("rmse_m", "max_error_m", "rmse_true_m", "max_error_true_m", "rmse_deg", "max_error_deg")
 # Every mapping of the schema and the keys it admits (docs/missions.md documents each one; a
 # test checks that it does). Segment options are in SEGMENT_KEYS.

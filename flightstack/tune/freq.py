@@ -1,0 +1,76 @@
+"""Eq 42 frequency responses of a parameter set, and their plot.
+
+For one channel (``y_ddot = a + D``, ``e = r - y``), eq 42 of the paper gives the tracking error
+a lumped disturbance ``D`` leaves:
+
+    E(s)/D(s) = (G(s) - 1) / ((s + lambda)(s + k))          (disturbance rejection)
+
+and the law turns a measurement error ``n`` (noise on ``y`` and ``y_dot``) into channel
+acceleration through ``C(s) = (lambda + k) s + lambda k + H1(s)(s + lambda)(s + k)/s`` with
+``H1 = s G/(1 - G)`` (``flightstack.control.ude``); times ``b`` that is the command [output unit
+per error unit] the noise becomes (noise amplification). For the first-order filter ``C`` is the
+PID ``(lambda + k + 1/T) s + lambda k + (lambda + k)/T + lambda k/(T s)``. Both are evaluated
+on ``s = j omega``; a low |E/D| is good rejection, a low |b C| at high frequency is low noise.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from flightstack.control.params import ControlParams, UdeAxisParams
+from flightstack.control.ude import filter_for
+
+
+def responses(p: UdeAxisParams, omega_rad_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(|E/D|, |b C|) of one channel at ``omega_rad_s``."""
+    f = filter_for(p)
+    s = 1j * np.asarray(omega_rad_s, dtype=float)
+    g = np.polyval(f.num, s) / np.polyval(f.den, s)
+    lam, k = p.lambda_per_s, p.k_per_s
+    e_over_d = (g - 1.0) / ((s + lam) * (s + k))
+    h1 = s * g / (1.0 - g)
+    c = (lam + k) * s + lam * k + h1 * (s + lam) * (s + k) / s
+    return np.abs(e_over_d), np.abs(p.b * c)
+
+
+AXES_PLOTTED = (
+    ("x", "x, y (rad of tilt per m)"),
+    ("z", "z (N per m)"),
+    ("roll", "roll, pitch (N m per rad)"),
+)
+
+
+def plot(sets: dict[str, ControlParams], path: str) -> str:
+    """Eq 42 |E/D| and the noise gain |b C| for x/y, z and roll/pitch of each set; a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    w = np.logspace(-2, 3, 400)
+    fig, axs = plt.subplots(2, len(AXES_PLOTTED), figsize=(13, 7), sharex=True)
+    for col, (axis, label) in enumerate(AXES_PLOTTED):
+        for name, ps in sets.items():
+            ed, nc = responses(ps.axis(axis).ude, w)
+            axs[0, col].loglog(w, ed, label=name)
+            axs[1, col].loglog(w, nc, label=name)
+        axs[0, col].set_title(f"{label}")
+        axs[0, col].set_ylabel("|E/D| (eq 42) [s^2]")
+        axs[1, col].set_ylabel("noise gain |b C(jw)|")
+        axs[1, col].set_xlabel("omega [rad/s]")
+        for r in (0, 1):
+            axs[r, col].grid(True, which="both", alpha=0.3)
+            axs[r, col].legend(fontsize=8)
+    fig.suptitle("Eq 42 disturbance rejection (top) and measurement-noise gain (bottom)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def summary(p: UdeAxisParams) -> dict[str, Any]:
+    """A few numbers of one channel: |E/D| at 0.1 and 1 rad/s, noise gain at 100 rad/s."""
+    ed, nc = responses(p, np.array([0.1, 1.0, 100.0]))
+    return {"e_over_d_0p1": float(ed[0]), "e_over_d_1": float(ed[1]), "noise_gain_100": float(nc[2])}
