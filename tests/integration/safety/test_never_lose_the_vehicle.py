@@ -339,9 +339,12 @@ def test_r1_sigterm_in_the_air_on_asctec_hands_over_without_a_motor_stop(tmp_pat
     with Path(str(log) + ".events.csv").open(newline="") as fh:
         events = list(csv.DictReader(fh))
     assert any(e["event"] == "safe_path" and "never disarm" in e["detail"] for e in events), events[-10:]
-    # no motor-stop sequence from the stack in the air: the only motor toggle is the arming one
-    assert rep["motor_toggles"] <= 1, rep
-    assert rep["auto_land"], rep  # the vehicle landed itself (no pilot), not dropped
+    # the vehicle was handed to its (emulated) pilot, who, with nobody at the sticks, landed it
+    # and stopped the motors on the ground; the stack sent no motor-stop sequence in the air:
+    # the toggles are the arming one plus the pilot's after each landing
+    assert rep["auto_land"] and all(a[1] for a in rep["auto_land"]), rep
+    assert rep["motor_toggles"] <= 1 + len(rep["auto_land"]), rep
+    assert rep["truth_end"][2] > -0.05  # on the ground at the end, not dropped in the air
 
 
 @pytest.mark.timeout(150)
