@@ -89,6 +89,16 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="MAVLink 2 signing key file (mode 0600): signs the PX4 link, --flow accepts only signed frames",
     )
+    r.add_argument(
+        "--rt-priority",
+        type=int,
+        default=None,
+        metavar="N",
+        help="real-time runs: SCHED_FIFO priority 1..99 for the attitude thread (refusal is logged)",
+    )
+    r.add_argument(
+        "--lock-memory", action="store_true", help="real-time runs: mlockall resident memory"
+    )
     r.add_argument("--log", default=None, help="flight log CSV path (default runs/<mission>-<time>.csv)")
     r.add_argument(
         "--seed", type=_seed, default=None, help="random seed for the simulator (default: mission's, else 0)"

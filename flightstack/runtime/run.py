@@ -49,6 +49,10 @@ def run_main(args: argparse.Namespace) -> int:
 
         spec = dataclasses.replace(spec, rc=args.rc)
     seed = args.seed if args.seed is not None else (getattr(spec, "seed", None) or 0)
+    if getattr(args, "rt_priority", None) is not None or getattr(args, "lock_memory", False):
+        from flightstack.runtime.attitude_thread import configure_realtime
+
+        configure_realtime(args.rt_priority, bool(args.lock_memory))
     log_path = Path(args.log) if args.log else default_log_path(spec.name)
     result = fly_mission(
         spec,
@@ -328,6 +332,17 @@ def fly_mission(
         with contextlib.suppress(Exception):  # the link's figures (clock offset and rate, rates)
             meta["link_stats"] = dict(backend.link_stats())
             logw.write_meta(meta)
+        from flightstack.runtime.attitude_thread import realtime_config, take_realtime_events
+
+        rt = realtime_config()
+        if rt.priority is not None or rt.lock_memory:  # what the attitude thread asked and got
+            meta["realtime_requests"] = {
+                "priority": rt.priority,
+                "lock_memory": rt.lock_memory,
+                "outcomes": [d for _, d in take_realtime_events()],
+            }
+            with contextlib.suppress(Exception):
+                logw.write_meta(meta)
         logw.close()
     return judge(spec, outcome, log_path, connect_error, rows_dropped=logw.dropped_rows)
 

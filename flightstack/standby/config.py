@@ -63,6 +63,10 @@ class StandbyConfig:
     signing_key_file: str | None = None
     status_period_s: float = 1.0
     extra: dict[str, Any] = field(default_factory=dict)
+    #: ``[realtime]``: SCHED_FIFO priority for the attitude thread (None: normal scheduling) and
+    #: mlockall(MCL_CURRENT) at each flight's start (flightstack.runtime.attitude_thread)
+    rt_priority: int | None = None
+    lock_memory: bool = False
 
     def mission_path(self, name: str) -> Path:
         """A mission named in the config or by ``submit``: relative names are in missions_dir."""
@@ -80,6 +84,7 @@ _SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
     "telemetry": {"url": str, "rate_hz": (int, float), "system_id": int, "component_id": int},
     "signing": {"key_file": str},
     "status": {"period_s": (int, float)},
+    "realtime": {"priority": int, "lock_memory": bool},
 }
 _REQUIRED = {"vehicle": ("backend",), "start_switch": ("channel", "mission"), "telemetry": ("url",)}
 
@@ -130,7 +135,7 @@ def parse_config(doc: dict[str, Any], where: str = "config") -> StandbyConfig:
             if want is None:
                 known = ", ".join(sorted(_SCHEMA[sec]))
                 raise ConfigError(f"unknown key (known: {known})", f"{where}: {sec}.{key}")
-            if isinstance(v, bool) or not isinstance(v, want):
+            if (isinstance(v, bool) and want is not bool) or not isinstance(v, want):
                 names = want.__name__ if isinstance(want, type) else " or ".join(t.__name__ for t in want)
                 raise ConfigError(f"must be {names}, got {v!r}", f"{where}: {sec}.{key}")
     for sec, keys in _REQUIRED.items():
@@ -190,6 +195,12 @@ def parse_config(doc: dict[str, Any], where: str = "config") -> StandbyConfig:
         status_period_s=_num(
             doc.get("status", {}).get("period_s", 1.0), "status.period_s", where, lo=0.05, hi=60.0
         ),
+        rt_priority=(
+            _int(doc["realtime"]["priority"], "realtime.priority", where, lo=1, hi=99)
+            if "priority" in doc.get("realtime", {})
+            else None
+        ),
+        lock_memory=bool(doc.get("realtime", {}).get("lock_memory", False)),
     )
     if cfg.flow is not None and parse_backend_uri(cfg.backend).is_sim:
         raise ConfigError("the simulator has its own flow sensor; remove [flow]", f"{where}: flow.source")

@@ -244,7 +244,10 @@ class StandbyDaemon:
 
     # ------------------------------------------------------------------ main
     async def serve(self) -> int:
+        from flightstack.runtime.attitude_thread import configure_realtime
         from flightstack.telemetry import TelemetryLink
+
+        configure_realtime(self.cfg.rt_priority, self.cfg.lock_memory)
 
         if self.cfg.telemetry is not None:
             t = self.cfg.telemetry
@@ -458,6 +461,7 @@ class StandbyDaemon:
         )
         from flightstack.mission.schema import load_mission
         from flightstack.runtime.app import Flight
+        from flightstack.runtime.attitude_thread import take_realtime_events
         from flightstack.runtime.backends import parse_backend_uri
         from flightstack.runtime.build import build_components, open_backend
         from flightstack.runtime.run import judge
@@ -528,6 +532,8 @@ class StandbyDaemon:
             self._stop_signals = self._kill_signals = 0
             task = loop.create_task(flight.run())
             while not task.done():
+                for kind, detail in take_realtime_events():  # the attitude thread's requests
+                    flight.event(flight._t_rel(), kind, detail)
                 v = self._switch_value(backend)
                 if (
                     switch_step(self._switch, v, loop.time(), threshold=self._threshold(), hold_s=0.0)

@@ -33,7 +33,9 @@ def _free_udp_port() -> int:
 
 
 class Daemon:
-    def __init__(self, tmp: Path, telemetry_port: int | None = None, sock: str | None = None) -> None:
+    def __init__(
+        self, tmp: Path, telemetry_port: int | None = None, sock: str | None = None, realtime: bool = False
+    ) -> None:
         self.sock = sock or str(tmp / "fs.sock")
         self.logs = tmp / "logs"
         cfg = [
@@ -42,6 +44,8 @@ class Daemon:
             "[missions]", f'dir = "{tmp}"',
             "[socket]", f'path = "{self.sock}"', 'group = "root"',
         ]
+        if realtime:  # the motor-level sim runs our 500 Hz attitude thread: it asks for real time
+            cfg += ["[realtime]", "priority = 20", "lock_memory = true"]
         if telemetry_port is not None:
             cfg += ["[telemetry]", f'url = "udpout:127.0.0.1:{telemetry_port}"', "rate_hz = 20"]
         self.cfg = tmp / "flightstack.toml"
@@ -114,7 +118,7 @@ def test_submit_flies_once_refuses_a_second_submit_and_abort_lands(tmp_path: Pat
 
 
 def test_sigint_during_a_flight_lands_before_the_daemon_exits(tmp_path: Path) -> None:
-    d = Daemon(tmp_path)
+    d = Daemon(tmp_path, realtime=True)
     try:
         d.wait_state(lambda s: s["state"] == "ready", 20.0)
         assert d.ask("submit", name="short.yaml", mission=SHORT % 30)["ok"]
@@ -131,6 +135,10 @@ def test_sigint_during_a_flight_lands_before_the_daemon_exits(tmp_path: Path) ->
     meta = json.loads(Path(log + ".meta.json").read_text())
     assert meta["log"]["last_t_s"] < 30.0  # landed early, not the 30 s hover
     assert "->land" in ev and ("->disarmed" in ev or meta.get("exit_code") is not None)
+    # the attitude thread's real-time requests, granted or refused, are in the flight's events
+    assert "realtime,SCHED_FIFO priority 20 " in ev and "realtime,mlockall" in ev, ev
+    if os.getuid() == 0:
+        assert "SCHED_FIFO priority 20 granted" in ev and "mlockall(MCL_CURRENT) granted" in ev, ev
 
 
 def test_no_trigger_no_flight(tmp_path: Path) -> None:

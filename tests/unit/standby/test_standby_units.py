@@ -41,6 +41,9 @@ url = "udpout:10.0.0.2:14550"
 rate_hz = 5
 [signing]
 key_file = "/etc/flightstack/mavlink.key"
+[realtime]
+priority = 50
+lock_memory = true
 """
 
 
@@ -55,6 +58,9 @@ def test_good_config_loads(tmp_path: Path) -> None:
     assert c.start_switch is not None and c.start_switch.channel == 7 and c.start_switch.hold_s == 1.0
     assert c.flow_system_id == 81 and c.telemetry is not None and c.telemetry.rate_hz == 5.0
     assert c.mission_path("hover.yaml") == Path("/etc/flightstack/missions/hover.yaml")
+    assert c.rt_priority == 50 and c.lock_memory is True
+    plain = load_config(_cfg(tmp_path, GOOD.replace("[realtime]\npriority = 50\nlock_memory = true\n", "")))
+    assert plain.rt_priority is None and plain.lock_memory is False
 
 
 @pytest.mark.parametrize(
@@ -69,6 +75,9 @@ def test_good_config_loads(tmp_path: Path) -> None:
         (('mission = "hover.yaml"', ""), "start_switch.mission"),
         (("threshold = 0.7", "threshold = nan"), "start_switch.threshold"),
         (("[logs]", "[logs"), "not valid TOML"),
+        (("priority = 50", "priority = 0"), "realtime.priority"),
+        (("lock_memory = true", "lock_memory = 1"), "realtime.lock_memory"),
+        (("keep_flights = 20", "keep_flights = true"), "logs.keep_flights"),
     ],
 )
 def test_bad_config_is_one_line_naming_the_key(tmp_path: Path, edit: tuple[str, str], where: str) -> None:
