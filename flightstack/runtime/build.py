@@ -293,7 +293,34 @@ def open_backend(
             tuple(FaultWindow.from_spec(f) for f in spec.faults if f.name != "loop_freeze"),
         )
         return b
+    if uri.kind == "px4dds":
+        return open_px4dds_backend(uri, nominal_vehicle(spec))
     return open_hardware_backend(uri, nominal_vehicle(spec).mass_kg, signing_key=signing_key)
+
+
+def open_px4dds_backend(uri: BackendUri, vehicle: Any) -> Any:
+    """PX4 thrust-and-torque over uXRCE-DDS; ``vehicle`` is the nominal model (the N / N m map)."""
+    try:
+        from drivers.px4dds_backend import Px4DdsBackend
+    except ImportError as exc:
+        raise ConfigError(
+            f"the px4dds backend needs cyclonedds (pip install -e '.[px4dds]'): {exc}", "--backend"
+        ) from None
+    opts = uri.options  # validated by parse_backend_uri
+    names = ("watchdog_timeout_s", "link_timeout_s")
+    timeouts: dict[str, Any] = {k: float(opts[k]) for k in names if k in opts}
+    return Px4DdsBackend(
+        uri.target,
+        domain_id=int(opts["domain"]),
+        namespace=opts.get("namespace", ""),
+        position_source=opts.get("position", "companion"),
+        mass_kg=vehicle.mass_kg,
+        arm_length_m=vehicle.arm_length_m,
+        thrust_coeff_n_s2=vehicle.thrust_coeff_n_s2,
+        moment_coeff_nm_s2=vehicle.moment_coeff_nm_s2,
+        rotor_speed_max_rad_s=vehicle.rotor_speed_max_rad_s,
+        **timeouts,
+    )
 
 
 def open_hardware_backend(uri: BackendUri, mass_kg: float, *, signing_key: bytes | None = None) -> Any:
@@ -301,6 +328,10 @@ def open_hardware_backend(uri: BackendUri, mass_kg: float, *, signing_key: bytes
     ``signing_key`` (32 bytes): the PX4 backend's pymavlink link to the vehicle (router and
     watchdog) signs everything it sends, re-signs MAVSDK's frames and accepts only signed ones
     (MAVSDK 4.x itself cannot sign); the AscTec serial protocol has no signing (ignored)."""
+    if uri.kind == "px4dds":  # DDS has no MAVLink signing (its parameter reads are read-only)
+        from flightstack.control.params import NOMINAL_HUMMINGBIRD
+
+        return open_px4dds_backend(uri, NOMINAL_HUMMINGBIRD)
     if uri.kind == "px4":
         from drivers.px4_backend import Px4Backend
 
