@@ -98,17 +98,34 @@ def sim_config(spec: Any) -> Any:
 SPEED_MARGIN_M_S = 1.5
 
 
+#: a position step of d metres is flown at about this many m/s per metre (docs/missions.md: a
+#: 1 m step in x peaks near 1.1 m/s with the paper gains)
+STEP_SPEED_PER_M = 1.2
+
+
 def reference_speeds(runner: Any, step_s: float = 0.05) -> tuple[float, float]:
-    """The mission reference's peak horizontal and vertical speeds [m/s], sampled."""
+    """The mission's peak horizontal and vertical speeds [m/s]: the reference's, sampled, and for
+    a position step (the reference jumps) the speed the vehicle flies to follow it."""
     traj = runner.trajectory
     t_end = runner.duration_s()
     h = v = 0.0
+    jump_h = jump_v = 0.0
     n = int(t_end / step_s) + 1
+    prev = None
     for i in range(n):
         st = traj.sample(i * step_s)
         h = max(h, math.hypot(st[3], st[4]))
         v = max(v, abs(st[5]))
-    return h, v
+        if prev is not None:
+            dh = math.hypot(st[0] - prev[0], st[1] - prev[1])
+            dv = abs(st[2] - prev[2])
+            # more than the reference's own motion over the sample: a jump (a step segment)
+            if dh > 2.0 * step_s * max(math.hypot(st[3], st[4]), math.hypot(prev[3], prev[4])) + 0.02:
+                jump_h = max(jump_h, dh)
+            if dv > 2.0 * step_s * max(abs(st[5]), abs(prev[5])) + 0.02:
+                jump_v = max(jump_v, dv)
+        prev = st
+    return max(h, STEP_SPEED_PER_M * jump_h), max(v, STEP_SPEED_PER_M * jump_v)
 
 
 class Components:
