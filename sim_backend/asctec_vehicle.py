@@ -71,6 +71,7 @@ from drivers import asctec_ll as ll
 from flightstack.core.errors import ConfigError
 from flightstack.core.types import FlowSample, ImuSample, RangeSample
 from sim_backend.config import SimConfig, default_sim_config
+from sim_backend.link_flood import FloodSpec, SerialFlood
 from sim_backend.process import run_with_signals
 from sim_backend.sim import Simulation
 from sim_backend.start_switch import DEFAULT_CHANNEL as DEFAULT_START_SWITCH_CHANNEL
@@ -419,6 +420,7 @@ class AsctecVehicle:
         toggle_hold_s: float = TOGGLE_HOLD_S,
         start_switch_channel: int = DEFAULT_START_SWITCH_CHANNEL,
         start_switch_file: str | None = None,
+        flood: str | None = None,
     ) -> None:
         if mode not in ("ll", "hl"):
             raise ConfigError(f"mode must be 'll' or 'hl', got {mode!r}", "--mode")
@@ -459,6 +461,8 @@ class AsctecVehicle:
         self.start_switch_channel = check_channel(start_switch_channel, lo=7, hi=8)
         self.start_switch_on = False
         self._switch_file = SwitchFile(start_switch_file) if start_switch_file else None
+        #: tests: a bounded flood of garbage and hostile frames on the line (sim_backend.link_flood)
+        self._flood = SerialFlood(FloodSpec.parse(flood), mode, baud) if flood else None
         self.rc_present = True
         self._pilot_sticks_script = (0.0, 0.0, 0.0, 0.5)
         self._z_hold_m = 0.0
@@ -566,11 +570,22 @@ class AsctecVehicle:
                 self._step(now)
                 if self.mode == "hl":
                     self._hl_emit(now)
+                if self._flood is not None:
+                    self._flood_step(now)
                 if port.closed:
                     break
         finally:
             self.close()
         return 0
+
+    def _flood_step(self, now: float) -> None:
+        fl, port = self._flood, self._port
+        assert fl is not None and port is not None
+        first = self._motors_first_on_s
+        if fl.active(None if first is None else now - first):
+            data = fl.take(now, len(port.tx))
+            if data:
+                port.send(data)
 
     def close(self) -> None:
         if self._port is not None:
@@ -597,6 +612,7 @@ class AsctecVehicle:
                 "t0_mono_s": self._t0_mono,
                 "truth_end": list(self.sim.truth().pos_ned_m),
                 "flow_sent": self._flow.sent if self._flow else 0,
+                "flood": self._flood.report() if self._flood is not None else None,
             }
         )
         if self._off_since_s is not None:
@@ -642,7 +658,10 @@ class AsctecVehicle:
                 if m.mask & bit:
                     payload = self._ll_payload(pd)
                     if payload is not None:
-                        port.send(ll.encode_frame(pd, payload))
+                        frame = ll.encode_frame(pd, payload)
+                        port.send(frame)
+                        if self._flood is not None:
+                            self._flood.observe_frame(frame)
         elif isinstance(m, ll.CtrlInputCommand):
             self._note_command(m.cmd.ctrl, now)
             self._serial_cmd = m.cmd
@@ -1095,6 +1114,7 @@ def run_asctec_vehicle(
     config: SimConfig | None = None,
     start_switch_channel: int = DEFAULT_START_SWITCH_CHANNEL,
     start_switch_file: str | None = None,
+    flood: str | None = None,
 ) -> int:
     """Run the AscTec vehicle emulator (blocking) until SIGINT/SIGTERM or ``duration_s``.
 
@@ -1118,6 +1138,7 @@ def run_asctec_vehicle(
         config=config,
         start_switch_channel=start_switch_channel,
         start_switch_file=start_switch_file,
+        flood=flood,
     )
     path = veh.open()
     if port is None:
@@ -1152,6 +1173,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--yaw0-deg", type=float, default=None, help="initial heading (NED), degrees")
     ap.add_argument("--start-switch-channel", type=int, default=DEFAULT_START_SWITCH_CHANNEL)
     ap.add_argument("--start-switch-file", default=None, metavar="FILE", help="on/off: the start switch")
+    ap.add_argument("--flood", default=None, metavar="SPEC", help="after_motors_s=S,duration_s=S,fraction=F")
     a = ap.parse_args(argv)
     script = []
     for item in filter(None, (s.strip() for s in a.pilot.split(";"))):
@@ -1177,6 +1199,7 @@ def main(argv: list[str] | None = None) -> int:
             config=config,
             start_switch_channel=a.start_switch_channel,
             start_switch_file=a.start_switch_file,
+            flood=a.flood,
         )
     except ConfigError as exc:
         sys.stderr.write(f"error: {exc}\n")
