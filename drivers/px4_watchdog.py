@@ -491,6 +491,7 @@ class VehicleLink:
             "watchdog_trips": 0,
             "link_losses": 0,
             "mode_commands": 0,
+            "other_system": 0,  # frames from another system id than the autopilot's (not decoded)
         }
         self._last_hb_buf: bytes | None = None
         self._replay_hb = threading.Event()
@@ -753,6 +754,7 @@ class VehicleLink:
             self._on_heartbeat(msg, now)
             return True
         if self._target_system is not None and msg.get_srcSystem() != self._target_system:
+            self.n["other_system"] += 1
             return True  # another system on the link: MAVSDK may care, we do not
         if mtype == "ATTITUDE":
             self._on_attitude(msg)
@@ -796,6 +798,7 @@ class VehicleLink:
         if self._target_system is None:
             self._target_system = msg.get_srcSystem()
         elif msg.get_srcSystem() != self._target_system:
+            self.n["other_system"] += 1
             return
         self._last_hb_buf = bytes(msg.get_msgbuf())
         old = self._state
