@@ -11,7 +11,7 @@ loop stops PX4's offboard stream too. docs/px4-dds.md has the set-up, the figure
   mode/arm commands and PX4's state: ``vehicle_status``, ``vehicle_attitude``,
   ``vehicle_odometry``, ``vehicle_angular_velocity`` (when the PX4 build exports it),
   ``sensor_combined``, ``vehicle_land_detected``, ``vehicle_command_ack``,
-  ``vehicle_local_position``. PX4 v1.15 has no parameter service on DDS, so the parameters
+  ``vehicle_local_position``, ``battery_status``. PX4 v1.15 has no parameter service on DDS, so the parameters
   (``CA_ROTOR*``, ``COM_OF_LOSS_T``, ``COM_OBL_RC_ACT``) are read once over the MAVLink URL the
   URI names, before arming.
 - **Stale torque.** PX4 applies the last torque until ``offboard_control_mode`` is older than
@@ -120,8 +120,9 @@ def read_params_mavlink(url: str, names: tuple[str, ...], timeout_s: float = 8.0
     try:
         deadline = time.monotonic() + timeout_s
         hb = None
+        # no heartbeat of ours: PX4 would count us as a ground station and its data-link-loss
+        # failsafe would fire once we go quiet (observed on the SITL)
         while hb is None and time.monotonic() < deadline:
-            conn.mav.heartbeat_send(6, 8, 0, 0, 0)  # GCS, invalid autopilot: lets udpout peers learn us
             hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
             if hb is not None and hb.get_srcComponent() != 1:
                 hb = None
@@ -163,7 +164,7 @@ class Px4DdsBackend:
     position_source : ``companion`` or ``vehicle`` (``local_position`` from PX4's
         ``vehicle_local_position``)
     watchdog_timeout_s : no setpoint this long while flying -> stop and leave offboard
-    link_timeout_s : no vehicle_status this long -> link lost
+    link_timeout_s : no sample of any PX4 topic this long -> link lost
     params : parameter values to use instead of reading them (tests, a vehicle without MAVLink)
     allocation_hook : ``hook(tau_roll_nm, tau_pitch_nm, tau_yaw_nm)`` with the torques the
         allocator delivers when a command saturates it (the runtime's ``report_allocation``)
@@ -250,6 +251,7 @@ class Px4DdsBackend:
         # vehicle state (reader thread writes, others read whole values)
         self._status: Any = None
         self._status_s = math.nan
+        self._rx_s = math.nan  # newest sample of any topic (vehicle_status comes at ~2 Hz only)
         self._att: tuple[float, float, float] | None = None
         self._rates: tuple[float, float, float] | None = None
         self._rates_src = ""
@@ -297,6 +299,7 @@ class Px4DdsBackend:
 
     # ------------------------------------------------------------------ DDS samples (reader thread)
     def _on_sample(self, name: str, s: Any, now: float) -> None:
+        self._rx_s = now
         if name == "vehicle_status":
             self._status, self._status_s = s, now
             self._on_status(s, now)
@@ -325,6 +328,11 @@ class Px4DdsBackend:
             self._publish_local(s, now)
         elif name == "vehicle_torque_setpoint":
             self._match_echo(float(s.xyz[2]), now)
+        elif name == "battery_status":
+            rem = float(s.remaining)
+            self.battery.publish_threadsafe(
+                BatterySample(now, float(s.voltage_v), rem if 0.0 <= rem <= 1.0 else None)
+            )
 
     def _publish_imu(self, now: float) -> None:
         att, rates = self._att, self._rates
@@ -497,10 +505,10 @@ class Px4DdsBackend:
                 raise BackendError(f"DDS reader failed: {self._dds.error}")
             if self._errors:
                 raise BackendError(self._errors[0])
-            silent = self.clock() - self._status_s
+            silent = self.clock() - self._rx_s
             if silent > self.link_timeout_s:
                 self._engaged = False
-                self._detail = f"link lost: no vehicle_status for {silent * 1e3:.0f} ms"
+                self._detail = f"link lost: nothing from PX4 for {silent * 1e3:.0f} ms"
                 self._event("px4dds_link_lost", self._detail)
                 self.link.publish_threadsafe(
                     LinkStatus(self.clock(), False, False, False, "", detail=self._detail)
@@ -699,10 +707,26 @@ class Px4DdsBackend:
         est, imu = self.hover, self.imu.get()
         if est is None or imu is None:
             return
-        in_air = self._landed is False and self._engaged
+        in_air = self._in_air(thrust_norm)
         v = est.update(now, thrust_norm, imu.acc_z_m_s2, in_air)
         if self.hover_thrust_online and est.airborne_s >= 3.0:
             self._apply_hover(v)
+
+    def _in_air(self, thrust_norm: float) -> bool:
+        """PX4's land detector where the build exports it; a stock v1.15 build does not, so then:
+        armed, flown by the stack, PX4 has recorded a take-off (``vehicle_status.takeoff_time``)
+        and the thrust is at least half the hover thrust."""
+        if not self._engaged:
+            return False
+        if self._landed is not None:
+            return not self._landed
+        s = self._status
+        return (
+            s is not None
+            and int(s.takeoff_time) > 0
+            and int(s.arming_state) == m.ARMING_STATE_ARMED
+            and thrust_norm > 0.5 * self.hover_applied_norm
+        )
 
     def _apply_hover(self, h: float) -> None:
         mp = self.map

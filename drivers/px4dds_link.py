@@ -37,6 +37,7 @@ OUT_TOPICS: dict[str, type] = {
     "vehicle_land_detected": m.VehicleLandDetected,
     "vehicle_command_ack": m.VehicleCommandAck,
     "vehicle_local_position": m.VehicleLocalPosition,
+    "battery_status": m.BatteryStatus,
     "vehicle_torque_setpoint": m.VehicleTorqueSetpoint,  # the latency echo (measurement builds only)
 }
 IN_TOPICS: dict[str, type] = {

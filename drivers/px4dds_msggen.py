@@ -28,6 +28,7 @@ MESSAGES = (
     "VehicleLandDetected",
     "VehicleCommandAck",
     "VehicleLocalPosition",
+    "BatteryStatus",
 )
 TYPES = {
     "bool": "bool",

@@ -240,6 +240,50 @@ class VehicleLocalPosition(IdlStruct, typename="px4_msgs::msg::dds_::VehicleLoca
     hagl_max: float32 = 0
 
 
+@dataclass
+class BatteryStatus(IdlStruct, typename="px4_msgs::msg::dds_::BatteryStatus_"):
+    timestamp: uint64 = 0
+    connected: bool = False
+    voltage_v: float32 = 0
+    voltage_filtered_v: float32 = 0
+    current_a: float32 = 0
+    current_filtered_a: float32 = 0
+    current_average_a: float32 = 0
+    discharged_mah: float32 = 0
+    remaining: float32 = 0
+    scale: float32 = 0
+    time_remaining_s: float32 = 0
+    temperature: float32 = 0
+    cell_count: uint8 = 0
+    source: uint8 = 0
+    priority: uint8 = 0
+    capacity: uint16 = 0
+    cycle_count: uint16 = 0
+    average_time_to_empty: uint16 = 0
+    serial_number: uint16 = 0
+    manufacture_date: uint16 = 0
+    state_of_health: uint16 = 0
+    max_error: uint16 = 0
+    id: uint8 = 0
+    interface_error: uint16 = 0
+    voltage_cell_v: array[float32, 14] = field(default_factory=lambda: [0] * 14)
+    max_cell_voltage_delta: float32 = 0
+    is_powering_off: bool = False
+    is_required: bool = False
+    faults: uint16 = 0
+    custom_faults: uint32 = 0
+    warning: uint8 = 0
+    mode: uint8 = 0
+    average_power: float32 = 0
+    available_energy: float32 = 0
+    full_charge_capacity_wh: float32 = 0
+    remaining_capacity_wh: float32 = 0
+    design_capacity: float32 = 0
+    average_time_to_full: uint16 = 0
+    over_discharge_count: uint16 = 0
+    nominal_voltage: float32 = 0
+
+
 # constants of the messages (PX4 names)
 VEHICLE_CMD_NAV_LAND = 21  # VehicleCommand
 VEHICLE_CMD_DO_SET_MODE = 176  # VehicleCommand
@@ -287,4 +331,4 @@ VEHICLE_CMD_RESULT_IN_PROGRESS = 5  # VehicleCommandAck
 VEHICLE_CMD_RESULT_CANCELLED = 6  # VehicleCommandAck
 
 
-ALL = (OffboardControlMode, VehicleThrustSetpoint, VehicleTorqueSetpoint, VehicleCommand, VehicleStatus, VehicleOdometry, VehicleAttitude, VehicleAngularVelocity, SensorCombined, VehicleLandDetected, VehicleCommandAck, VehicleLocalPosition,)
+ALL = (OffboardControlMode, VehicleThrustSetpoint, VehicleTorqueSetpoint, VehicleCommand, VehicleStatus, VehicleOdometry, VehicleAttitude, VehicleAngularVelocity, SensorCombined, VehicleLandDetected, VehicleCommandAck, VehicleLocalPosition, BatteryStatus,)

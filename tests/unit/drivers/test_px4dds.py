@@ -153,7 +153,7 @@ async def test_refused_arm_and_silent_vehicle() -> None:
         fake.silent = True
         from flightstack.core.errors import LinkLost
 
-        with pytest.raises(LinkLost, match="no vehicle_status"):
+        with pytest.raises(LinkLost, match="nothing from PX4"):
             await asyncio.wait_for(b.run(), 3.0)
     finally:
         await b.close()
