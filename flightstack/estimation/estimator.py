@@ -250,6 +250,9 @@ class Estimator:
         self._dz_top_m = p.range_min_m + p.dead_zone_margin_m
         self._w_vel = _TWO_PI * p.paper_vel_lpf_hz
         self._w_vz = _TWO_PI * p.paper_vz_lpf_hz
+        # per-IMU-sample constants (params is frozen)
+        self._imu_dt_max_s = p.imu_dt_max_s
+        self._g_m_s2 = p.g_m_s2
 
         # ---- IMU-rate history: (t, roll, pitch, yaw, wx, wy, vx-cvx, vy-cvy, vz-cvz, z-cz)
         self._hist: list[tuple[float, ...]] = [(-math.inf,) + (0.0,) * 9] * p.history_len
@@ -372,10 +375,13 @@ class Estimator:
         n = self._n
         t = s.timestamp_s
         roll, pitch, yaw = s.roll_rad, s.pitch_rad, s.yaw_rad
+        wx, wy, wz = s.rate_x_rad_s, s.rate_y_rad_s, s.rate_z_rad_s
         fx, fy, fz = s.acc_x_m_s2, s.acc_y_m_s2, s.acc_z_m_s2
-        if not (
+        # a finite sum means every term is finite (fast path); otherwise check one by one (a
+        # large but finite sample may overflow the sum)
+        if not _isfinite(t + roll + pitch + yaw + wx + wy + wz + fx + fy + fz) and not (
             _isfinite(t) and _isfinite(roll) and _isfinite(pitch) and _isfinite(yaw)
-            and _isfinite(s.rate_x_rad_s) and _isfinite(s.rate_y_rad_s) and _isfinite(s.rate_z_rad_s)
+            and _isfinite(wx) and _isfinite(wy) and _isfinite(wz)
             and _isfinite(fx) and _isfinite(fy) and _isfinite(fz)
         ):
             n["rejected_nonfinite"] += 1
@@ -387,13 +393,17 @@ class Estimator:
             return
         n["imu_accepted"] += 1
         self._t_imu = t
-        self._roll, self._pitch, self._yaw = roll, pitch, yaw
-        self._wx, self._wy, self._wz = s.rate_x_rad_s, s.rate_y_rad_s, s.rate_z_rad_s
+        self._roll = roll
+        self._pitch = pitch
+        self._yaw = yaw
+        self._wx = wx
+        self._wy = wy
+        self._wz = wz
         dt = 0.0
         if t_prev is not None:
             dt = t - t_prev
-            if dt > self.params.imu_dt_max_s:
-                dt = self.params.imu_dt_max_s
+            if dt > self._imu_dt_max_s:
+                dt = self._imu_dt_max_s
                 n["imu_dt_clamped"] += 1
 
         # NED acceleration from the specific force (both modes: fused predicts with it; paper's
@@ -406,7 +416,7 @@ class Estimator:
         r33 = cr * cp
         an = cp * cy * fx + (sr * sp * cy - cr * sy) * fy + r13 * fz
         ae = cp * sy * fx + (sr * sp * sy + cr * cy) * fy + r23 * fz
-        ad = -sp * fx + sr * cp * fy + r33 * fz + self.params.g_m_s2
+        ad = -sp * fx + sr * cp * fy + r33 * fz + self._g_m_s2
         prev = self._an_prev
         self._an_prev = (an, ae, ad)
         kx, ky, kz = self._kx, self._ky, self._kz
@@ -436,8 +446,16 @@ class Estimator:
                         self._paper_dead_zone_step(dt, roll, pitch)
                 if not self._integrity and self._height_known:
                     self._monitor_imu(t, dt, an_u - kx[2], ae_u - ky[2], ad_u - kz[2], r13, r23, r33)
-        self._push(t, roll, pitch, yaw, kx[1] - self._cvx, ky[1] - self._cvy, kz[1] - self._cvz,
+        # self._push(...), inline (every IMU sample)
+        hist = self._hist
+        i = self._hi + 1
+        if i == len(hist):
+            i = 0
+        self._hi = i
+        hist[i] = (t, roll, pitch, yaw, wx, wy, kx[1] - self._cvx, ky[1] - self._cvy, kz[1] - self._cvz,
                    kz[0] - self._cz)
+        if self._hn < len(hist):
+            self._hn += 1
 
     def on_flow(self, s: FlowSample) -> None:
         """Take one PX4FLOW sample (OPTICAL_FLOW_RAD conventions, see module docstring).
@@ -1063,10 +1081,17 @@ class Estimator:
         """Per IMU step in the air: kinematics, the IMU side of flow_vs_imu and sonar_vs_thrust,
         and (decimated) variance_growth. ``a_*`` is the bias-corrected NED acceleration."""
         p = self.params
-        vx, vy, vz = self._est_vel()
+        peak = self._peak
+        fused = self._fused
+        # (self._est_vel() and self._height(), inline: this runs on every IMU sample)
+        if fused:
+            kz = self._kz
+            vx, vy, vz = self._kx[1], self._ky[1], kz[1]
+        else:
+            vx, vy, vz = self._vx, self._vy, self._vz
         # in the dead zone and for a while after it (paper's open-loop thrust model and the lag of
         # its sonar derivative catching up) the vertical velocity is not compared
-        in_dz = (self._dz_active and self._height() < self._dz_top_m) or (
+        in_dz = (self._dz_active and -(self._kz[0] if fused else self._z) < self._dz_top_m) or (
             t - self._t_dz_exit < _DZ_EXIT_GRACE_S
         )
         # kinematics (1): the estimate's velocity against the IMU-propagated one
@@ -1080,7 +1105,9 @@ class Estimator:
             kv[2] += a_d * dt + c * (vz - kv[2])
         dvx, dvy, dvz = vx - kv[0], vy - kv[1], vz - kv[2]
         lim = p.integrity_kin_vel_m_s
-        self._peak_at("kinematics", _sqrt(max(dvx * dvx + dvy * dvy, dvz * dvz)) / lim)
+        ratio = _sqrt(max(dvx * dvx + dvy * dvy, dvz * dvz)) / lim
+        if ratio > peak["kinematics"]:
+            peak["kinematics"] = ratio
         if dvx * dvx + dvy * dvy > lim * lim or dvz * dvz > lim * lim:
             self._trip(t, "kinematics", f"estimated velocity ({vx:+.2f}, {vy:+.2f}, {vz:+.2f}) m/s left the "
                        f"IMU's by ({dvx:+.2f}, {dvy:+.2f}, {dvz:+.2f}) m/s (limit {lim:g})")
@@ -1094,7 +1121,8 @@ class Estimator:
         fv = self._flow_v
         fv[0] += a_n * dt
         fv[1] += a_e * dt
-        if self._thrust_fresh(t):
+        tt = self._t_thrust
+        if tt is not None and self._mass_kg > 0.0 and t - tt <= p.integrity_thrust_stale_s:  # _thrust_fresh
             f = self._thrust_n * self._thrust_scale / self._mass_kg
             # kinematics (2): horizontal acceleration against thrust at the measured tilt
             vl, al = self._kin_vlp, self._kin_alp
@@ -1111,7 +1139,9 @@ class Estimator:
                 ex = (vx - vl[0]) / _KIN_ACC_TAU_S - al[0]
                 ey = (vy - vl[1]) / _KIN_ACC_TAU_S - al[1]
                 alim = p.integrity_kin_acc_m_s2
-                self._peak_at("kinematics", _sqrt(ex * ex + ey * ey) / alim)
+                ratio = _sqrt(ex * ex + ey * ey) / alim
+                if ratio > peak["kinematics"]:
+                    peak["kinematics"] = ratio
                 if ex * ex + ey * ey > alim * alim:
                     self._trip(t, "kinematics", f"estimated acceleration differs by ({ex:+.1f}, {ey:+.1f}) "
                                f"m/s^2 from what thrust and tilt produce (limit {alim:g})")
@@ -1129,7 +1159,7 @@ class Estimator:
         self._var_k += 1
         if self._var_k >= _VAR_CHECK_EVERY:
             self._var_k = 0
-            if self._fused:
+            if fused:
                 kx, ky, kz = self._kx, self._ky, self._kz
                 sxy = _sqrt(max(kx[3], ky[3], 0.0))
                 svxy = _sqrt(max(kx[6], ky[6], 0.0))
