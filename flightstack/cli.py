@@ -87,7 +87,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--signing-key",
         default=None,
         metavar="FILE",
-        help="MAVLink 2 signing key file (mode 0600): signs the PX4 link, --flow accepts only signed frames",
+        help="MAVLink 2 signing key file (mode 0600) for the PX4 link (signs, accepts only signed)",
+    )
+    r.add_argument(
+        "--flow-signing-key", default=None, metavar="FILE", help="--flow accepts only frames signed with FILE"
     )
     r.add_argument(
         "--rt-priority",

@@ -77,13 +77,15 @@ def run_main(args: argparse.Namespace) -> int:
 
 
 def _link_options(args: argparse.Namespace) -> dict[str, Any]:
-    """``run --flow-system-id/--flow-component-id/--signing-key``: the flow source's sender filter
-    and the MAVLink 2 signing key (a file of mode 0600) for the flow source and the PX4 link."""
+    """``run --flow-system-id/--flow-component-id/--signing-key/--flow-signing-key``: the flow
+    source's sender filter and the MAVLink 2 signing keys (files of mode 0600) for the PX4 link
+    and for the flow source (which then takes only frames signed with it)."""
     out: dict[str, Any] = {}
     sid, cid = getattr(args, "flow_system_id", None), getattr(args, "flow_component_id", None)
     key_file = getattr(args, "signing_key", None)
-    if (sid is not None or cid is not None) and args.flow is None:
-        raise ConfigError("--flow-system-id/--flow-component-id need --flow", "--flow")
+    flow_key_file = getattr(args, "flow_signing_key", None)
+    if (sid is not None or cid is not None or flow_key_file is not None) and args.flow is None:
+        raise ConfigError("--flow-system-id/--flow-component-id/--flow-signing-key need --flow", "--flow")
     if sid is not None:
         out["flow_system_id"] = sid
     if cid is not None:
@@ -92,6 +94,10 @@ def _link_options(args: argparse.Namespace) -> dict[str, Any]:
         from flightstack.standby.config import read_signing_key
 
         out["signing_key"] = read_signing_key(key_file)
+    if flow_key_file is not None:
+        from flightstack.standby.config import read_signing_key
+
+        out["flow_signing_key"] = read_signing_key(flow_key_file)
     return out
 
 
@@ -242,6 +248,7 @@ def fly_mission(
     flow_system_id: int | None = None,
     flow_component_id: int | None = None,
     signing_key: bytes | None = None,
+    flow_signing_key: bytes | None = None,
 ) -> FlightResult:
     """Fly ``spec`` and judge it. ``sim_config_hook`` (``SimConfig -> SimConfig``) adjusts the
     simulator's configuration (``flightstack sweep``); ``backend_out``, when given, receives the
@@ -258,7 +265,7 @@ def fly_mission(
         backend_out.append(backend)
     flow_source = (
         open_flow_source(
-            flow_url, system_id=flow_system_id, component_id=flow_component_id, signing_key=signing_key
+            flow_url, system_id=flow_system_id, component_id=flow_component_id, signing_key=flow_signing_key
         )
         if flow_url
         else None

@@ -67,6 +67,8 @@ class StandbyConfig:
     #: mlockall(MCL_CURRENT) at each flight's start (flightstack.runtime.attitude_thread)
     rt_priority: int | None = None
     lock_memory: bool = False
+    #: ``[signing] links``: which links the key signs / must verify (SIGNING_LINKS)
+    signing_links: tuple[str, ...] = ("vehicle", "telemetry")
 
     def mission_path(self, name: str) -> Path:
         """A mission named in the config or by ``submit``: relative names are in missions_dir."""
@@ -82,7 +84,7 @@ _SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
     "socket": {"path": str, "group": str},
     "start_switch": {"channel": int, "threshold": (int, float), "hold_s": (int, float), "mission": str},
     "telemetry": {"url": str, "rate_hz": (int, float), "system_id": int, "component_id": int},
-    "signing": {"key_file": str},
+    "signing": {"key_file": str, "links": list},
     "status": {"period_s": (int, float)},
     "realtime": {"priority": int, "lock_memory": bool},
 }
@@ -201,10 +203,26 @@ def parse_config(doc: dict[str, Any], where: str = "config") -> StandbyConfig:
             else None
         ),
         lock_memory=bool(doc.get("realtime", {}).get("lock_memory", False)),
+        signing_links=_signing_links(doc.get("signing", {}), where),
     )
     if cfg.flow is not None and parse_backend_uri(cfg.backend).is_sim:
         raise ConfigError("the simulator has its own flow sensor; remove [flow]", f"{where}: flow.source")
     return cfg
+
+
+#: links a MAVLink 2 key can sign: the PX4 backend's own link to the vehicle, the telemetry out,
+#: and the PX4FLOW in (off by default: the PX4FLOW firmware sends unsigned frames, so a flow
+#: source that demands signatures would take nothing from it)
+SIGNING_LINKS = ("vehicle", "telemetry", "flow")
+
+
+def _signing_links(sec: dict[str, Any], where: str) -> tuple[str, ...]:
+    links = sec.get("links", ["vehicle", "telemetry"])
+    if not all(isinstance(x, str) and x in SIGNING_LINKS for x in links) or len(set(links)) != len(links):
+        raise ConfigError(
+            f"must list distinct links of {', '.join(SIGNING_LINKS)}: {links!r}", f"{where}: signing.links"
+        )
+    return tuple(links)
 
 
 def read_signing_key(path: str | Path) -> bytes:

@@ -82,6 +82,10 @@ class StandbyDaemon:
     ) -> None:
         self.cfg = cfg
         self.signing_key = read_signing_key(cfg.signing_key_file) if cfg.signing_key_file else None
+        #: the key per link, as ``[signing] links`` says (None: that link is not signed)
+        self._keys = {
+            k: self.signing_key if k in cfg.signing_links else None for k in ("vehicle", "telemetry", "flow")
+        }
         self._switch_source = switch_source
         self.state = "starting"
         self.detail = ""
@@ -256,7 +260,7 @@ class StandbyDaemon:
                 rate_hz=t.rate_hz,
                 system_id=t.system_id,
                 component_id=t.component_id,
-                signing_key=self.signing_key,
+                signing_key=self._keys["telemetry"],
             )
         server = await self._open_socket()
         self._install_signals()
@@ -309,7 +313,7 @@ class StandbyDaemon:
         from flightstack.runtime.build import open_backend_for_probe
 
         uri = parse_backend_uri(self.cfg.backend)
-        b = open_backend_for_probe(uri, signing_key=self.signing_key)
+        b = open_backend_for_probe(uri, signing_key=self._keys["vehicle"])
         flow = self._make_flow_source() if self.cfg.flow else None
         try:
             async with asyncio.timeout(CONNECT_TIMEOUT_S):
@@ -346,7 +350,7 @@ class StandbyDaemon:
             loop.time,
             system_id=self.cfg.flow_system_id,
             component_id=self.cfg.flow_component_id,
-            signing_key=self.signing_key,
+            signing_key=self._keys["flow"],
         )
 
     def _standby_checks(self, now_s: float) -> list[str]:
@@ -389,6 +393,9 @@ class StandbyDaemon:
             while not self._stop.is_set():
                 now = loop.time()
                 if self._monitor_backend is None and not self._is_sim() and now >= next_try:
+                    # while connecting (up to CONNECT_TIMEOUT_S) status says so and submit is refused
+                    self.checks_failed = ["vehicle not connected"]
+                    self._set_state("standby", f"connecting to {self.cfg.backend}")
                     try:
                         await self._open_monitor()
                         mb: Any = self._monitor_backend
@@ -478,7 +485,7 @@ class StandbyDaemon:
             spec = load_mission(mpath)
             uri = parse_backend_uri(self.cfg.backend)
             components = build_components(spec, uri)
-            backend = open_backend(spec, uri, seed=0, realtime=True, signing_key=self.signing_key)
+            backend = open_backend(spec, uri, seed=0, realtime=True, signing_key=self._keys["vehicle"])
             flow = self._make_flow_source() if self.cfg.flow else None
             log_path = flight_log_path(fdir)
             logw = FlightLog(log_path, truth=backend.truth() is not None)

@@ -37,7 +37,10 @@ KINDS = ("px4", "asctec")
 class Rig:
     """A simulated vehicle + the standby daemon on it, torn down whatever the test did."""
 
-    def __init__(self, tmp: Path, kind: str, *, switch: str = "off") -> None:
+    def __init__(
+        self, tmp: Path, kind: str, *, switch: str = "off", vehicle_args: tuple[str, ...] = (),
+        cfg_extra: tuple[str, ...] = (),
+    ) -> None:
         self.tmp, self.kind = tmp, kind
         self.switch_file = tmp / "switch"
         self.switch_file.write_text(switch + "\n")
@@ -50,7 +53,8 @@ class Rig:
         if kind == "px4":
             port = free_udp_port()
             cmd = [sys.executable, "-m", "sim_backend.mavlink_vehicle", "--mavlink", f"udpout:127.0.0.1:{port}",
-                   "--flow", f"udpout:127.0.0.1:{flow_port}", "--event-log", str(self.vehicle_events), *sw]
+                   "--flow", f"udpout:127.0.0.1:{flow_port}", "--event-log", str(self.vehicle_events), *sw,
+                   *vehicle_args]
             self.vehicle = subprocess.Popen(cmd, cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=self.verr)
             backend = f"px4:udpin://127.0.0.1:{port}"
         else:
@@ -73,6 +77,7 @@ class Rig:
             "[missions]", f'dir = "{tmp}"',
             "[socket]", f'path = "{self.sock}"', 'group = "root"',
             "[start_switch]", "channel = 7", "threshold = 0.75", "hold_s = 0.3", 'mission = "hover.yaml"',
+            *cfg_extra,
         ])
         self.cfg = tmp / "flightstack.toml"
         self.cfg.write_text(cfg + "\n")
@@ -263,3 +268,30 @@ def test_no_trigger_no_arm_short(tmp_path: Path) -> None:
         rc = rig.stop()
     assert rc == 0, rig.stderr()
     assert not rig.vehicle_armed_ever()
+
+
+def test_signing_key_from_the_config_reaches_the_px4_link(tmp_path: Path) -> None:
+    """A vehicle that signs and accepts only signed frames (PX4 with signing on): the daemon with
+    the right ``[signing] key_file`` connects and is ready; with another key it never is."""
+    key = bytes(range(32))
+    key_file = tmp_path / "mavlink.key"
+    key_file.write_text(key.hex() + "\n")
+    os.chmod(key_file, 0o600)
+    for name, daemon_key, ready in (("right", key, True), ("wrong", bytes(32), False)):
+        d = tmp_path / name
+        d.mkdir()
+        kf = d / "mavlink.key"
+        kf.write_text(daemon_key.hex() + "\n")
+        os.chmod(kf, 0o600)
+        rig = Rig(d, "px4", vehicle_args=("--signing-key", key.hex()), cfg_extra=("[signing]", f'key_file = "{kf}"'))
+        try:
+            if ready:
+                st = rig.wait_state(lambda s: s["state"] == "ready", 30.0)
+                assert st["checks_failed"] == [], st
+            else:
+                time.sleep(8.0)
+                st = rig.ask("status")
+                assert st["state"] != "ready" and st["checks_failed"], st
+                assert not rig.ask("submit", name="hover.yaml", mission=MISSION)["ok"]
+        finally:
+            assert rig.stop() == 0, rig.stderr()

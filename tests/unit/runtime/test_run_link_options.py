@@ -1,6 +1,7 @@
-"""``flightstack run --flow URL --flow-system-id N --flow-component-id N --signing-key FILE``
-reaches the flow source (only the named sender, only signed frames) and the PX4 backend's own
-link (signed); bad ids and a key file others can read are one-line errors (exit 2)."""
+"""``flightstack run --flow URL --flow-system-id N --flow-component-id N --flow-signing-key FILE
+--signing-key FILE`` reaches the flow source (only the named sender, only frames signed with the
+flow key) and the PX4 backend's own link (signed with its key); bad ids and a key file others can
+read are one-line errors (exit 2)."""
 
 from __future__ import annotations
 
@@ -50,14 +51,19 @@ def _args(tmp: Path, *extra: str) -> Any:
 
 def test_flow_filter_and_signing_reach_the_flow_source_and_the_px4_link(tmp_path: Path) -> None:
     key = _key_file(tmp_path)
-    args = _args(tmp_path, "--flow-system-id", "81", "--flow-component-id", "50", "--signing-key", str(key))
+    vkey = tmp_path / "vehicle.key"
+    vkey.write_bytes(bytes(32 * [7]))
+    os.chmod(vkey, 0o600)
+    args = _args(tmp_path, "--flow-system-id", "81", "--flow-component-id", "50", "--flow-signing-key", str(key),
+                 "--signing-key", str(vkey))
     opts = _link_options(args)
-    assert opts == {"flow_system_id": 81, "flow_component_id": 50, "signing_key": KEY}
+    assert opts == {"flow_system_id": 81, "flow_component_id": 50, "flow_signing_key": KEY,
+                    "signing_key": bytes(32 * [7])}
     src = open_flow_source(
         args.flow,
         system_id=opts["flow_system_id"],
         component_id=opts["flow_component_id"],
-        signing_key=opts["signing_key"],
+        signing_key=opts["flow_signing_key"],
     )
     dec = src.decoder
     good = dec.feed(_rad(81, 50, KEY), 1.0)
@@ -69,7 +75,7 @@ def test_flow_filter_and_signing_reach_the_flow_source_and_the_px4_link(tmp_path
     st = dec.stats()
     assert st["other_system"] >= 2 and st["bad_signature"] >= 1, st
     backend = open_backend_for_probe(parse_backend_uri(args.backend), signing_key=opts["signing_key"])
-    assert backend.signing_key == KEY  # Px4Backend hands it to its VehicleLink (router + watchdog)
+    assert backend.signing_key == bytes(32 * [7])  # Px4Backend hands it to its VehicleLink
 
 
 def test_link_option_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

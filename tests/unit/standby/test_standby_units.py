@@ -59,6 +59,9 @@ def test_good_config_loads(tmp_path: Path) -> None:
     assert c.flow_system_id == 81 and c.telemetry is not None and c.telemetry.rate_hz == 5.0
     assert c.mission_path("hover.yaml") == Path("/etc/flightstack/missions/hover.yaml")
     assert c.rt_priority == 50 and c.lock_memory is True
+    assert c.signing_links == ("vehicle", "telemetry")  # not the PX4FLOW's, which cannot sign
+    flow_too = load_config(_cfg(tmp_path, GOOD.replace("[signing]", '[signing]\nlinks = ["flow", "vehicle"]')))
+    assert flow_too.signing_links == ("flow", "vehicle")
     plain = load_config(_cfg(tmp_path, GOOD.replace("[realtime]\npriority = 50\nlock_memory = true\n", "")))
     assert plain.rt_priority is None and plain.lock_memory is False
 
@@ -76,6 +79,8 @@ def test_good_config_loads(tmp_path: Path) -> None:
         (("threshold = 0.7", "threshold = nan"), "start_switch.threshold"),
         (("[logs]", "[logs"), "not valid TOML"),
         (("priority = 50", "priority = 0"), "realtime.priority"),
+        (("[signing]", '[signing]\nlinks = ["radio"]'), "signing.links"),
+        (("[signing]", '[signing]\nlinks = "flow"'), "signing.links"),
         (("lock_memory = true", "lock_memory = 1"), "realtime.lock_memory"),
         (("keep_flights = 20", "keep_flights = true"), "logs.keep_flights"),
     ],
