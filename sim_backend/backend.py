@@ -48,6 +48,7 @@ from flightstack.core.types import (
     RcSample,
     TruthSample,
 )
+from flightstack.mission.spec import FAULT_NAMES as _SPEC_FAULT_NAMES
 from sim_backend.config import SimConfig
 from sim_backend.sim import FAULTS as SIM_FAULTS
 from sim_backend.sim import Simulation
@@ -60,22 +61,8 @@ PILOT_KP_N_S_PER_M = 3.0  # pilot's "feel" for vertical speed (N per m/s)
 PILOT_KI_N_PER_M = 4.0  # how fast the pilot re-trims the throttle (N per m)
 RC_RATE_HZ = 50.0  # RC receivers report at ~50 Hz
 LINK_RATE_HZ = 10.0
-FAULT_NAMES = (
-    "flow_loss",
-    "sonar_loss",
-    "imu_loss",
-    "link_loss",
-    "loop_freeze",
-    "rc_loss",
-    "sonar_stuck",
-    "sonar_spike",
-    "flow_quality_collapse",
-    "imu_frozen",
-    "imu_bias_jump",
-    "motor_efficiency",
-    "side_force",
-    "gusts",
-)
+# the mission file's fault kinds (one list: the schema validates them, the simulator injects them)
+FAULT_NAMES = _SPEC_FAULT_NAMES
 LINK_LOSS_TIMEOUT_S = 1.0  # PX4 COM_OF_LOSS_T default (offboard signal lost -> failsafe)
 FAILSAFE_DESCENT_M_S = 0.5  # the vehicle's own descent on link loss (PX4 MPC_LAND_SPEED order)
 FAILSAFE_KP_N_S_PER_M = 3.0  # its vertical-speed loop (N per m/s)

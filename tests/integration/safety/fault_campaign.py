@@ -25,22 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-FAULTS: tuple[str, ...] = (
-    "flow_loss",
-    "sonar_loss",
-    "imu_loss",
-    "link_loss",
-    "loop_freeze",
-    "rc_loss",
-    "sonar_stuck",
-    "sonar_spike",
-    "flow_quality_collapse",
-    "imu_frozen",
-    "imu_bias_jump",
-    "motor_efficiency",
-    "side_force",
-    "gusts",
-)
+from flightstack.mission.spec import FAULT_NAMES
+
+FAULTS: tuple[str, ...] = FAULT_NAMES  # every fault kind the mission schema knows
 PHASES: tuple[str, ...] = ("takeoff", "hover", "manoeuvre", "landing")
 ESTIMATORS: tuple[str, ...] = ("paper", "fused")
 LAWS: tuple[str, ...] = ("ude", "pid")
