@@ -15,14 +15,16 @@ Real-time priority and memory locking (issue 19; docs/deploy.md): when configure
 (:func:`configure_realtime`: the standby daemon's ``[realtime]`` section, ``run --rt-priority N
 --lock-memory``), the thread asks the kernel for ``SCHED_FIFO`` at that priority for itself
 (``os.sched_setscheduler(0, ...)`` from inside the thread: on Linux that is the calling thread
-only, so the event loop and the link threads keep normal scheduling), and ``start()`` locks the
-process's resident pages with ``mlockall(MCL_CURRENT)`` (ctypes) so a page fault cannot stall the
-loop. Only pages resident at the flight's start are locked, not future allocations
+only, so the event loop and the link threads keep normal scheduling). Memory is locked by the
+caller **before** a flight (:func:`lock_memory_now`: ``mlockall(MCL_CURRENT)`` through ctypes),
+never at its start: locking a daemon's ~200 MB of resident pages takes longer than the IMU
+staleness limit, and measured on this machine doing it as the flight began made the stack see a
+stale IMU at take-off. Only pages resident at the call are locked, not future allocations
 (``MCL_FUTURE``): with a locked-memory limit (systemd ``LimitMEMLOCK``) a future allocation past
-the limit would fail in flight. Either request may be refused (no ``CAP_SYS_NICE`` /
-``LimitRTPRIO`` below the priority, no ``CAP_IPC_LOCK`` / ``LimitMEMLOCK`` below the resident
-size): the loop then runs as before, and the outcome is a ``realtime`` event
-(:func:`take_realtime_events`) and a warning.
+the limit would fail in flight; the standby daemon locks again after every flight. Either
+request may be refused (no ``CAP_SYS_NICE`` / ``LimitRTPRIO`` below the priority, no
+``CAP_IPC_LOCK`` / ``LimitMEMLOCK`` below the resident size): the flight runs as before, and
+the outcome is a ``realtime`` event (:func:`take_realtime_events`) and a warning.
 """
 
 from __future__ import annotations
@@ -54,7 +56,7 @@ FIFO_PRIORITY_MAX = 99
 @dataclass(frozen=True, slots=True)
 class RealtimeConfig:
     """``priority``: SCHED_FIFO priority (1..99) for the attitude thread, None: normal scheduling;
-    ``lock_memory``: mlockall(MCL_CURRENT) when the flight's real-time loop starts."""
+    ``lock_memory``: the caller locks memory before each flight (:func:`lock_memory_now`)."""
 
     priority: int | None = None
     lock_memory: bool = False
@@ -124,6 +126,20 @@ def lock_memory() -> str | None:
     return None
 
 
+def lock_memory_now() -> bool:
+    """mlockall(MCL_CURRENT) now, if configured; the outcome is a ``realtime`` event. Call it
+    before a flight (it may take a few hundred ms), never from a loop that must keep time.
+    Returns whether memory is locked."""
+    if not _config.lock_memory:
+        return False
+    why = lock_memory()
+    if why is None:
+        _record(f"mlockall(MCL_CURRENT) granted: {_resident_mb():.0f} MB locked", refused=False)
+    else:
+        _record(f"mlockall refused: {why}; memory not locked", refused=True)
+    return why is None
+
+
 def _resident_mb() -> float:
     try:
         with open("/proc/self/statm") as f:
@@ -135,8 +151,8 @@ def _resident_mb() -> float:
 class RealtimeLoopThread:
     """Calls ``step(now_s)`` every ``period_s`` on absolute deadlines in its own thread.
 
-    With :func:`configure_realtime` set, the thread requests SCHED_FIFO for itself and
-    ``start()`` locks memory (see the module docstring); ``rt_status`` says what was granted."""
+    With :func:`configure_realtime` set, the thread requests SCHED_FIFO for itself (see the
+    module docstring); ``rt_status`` says what was granted."""
 
     def __init__(self, name: str, period_s: float, step: Callable[[float], None], stats: LoopStats) -> None:
         self.period_s = period_s
@@ -147,19 +163,12 @@ class RealtimeLoopThread:
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._old_switch = sys.getswitchinterval()
         self.rt = _config
-        #: ``fifo`` / ``memory_locked``: True granted, False refused, None not requested
-        self.rt_status: dict[str, bool | None] = {"fifo": None, "memory_locked": None}
+        #: ``fifo``: True granted, False refused, None not requested
+        self.rt_status: dict[str, bool | None] = {"fifo": None}
 
     def start(self) -> None:
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         gc.freeze()
-        if self.rt.lock_memory:
-            why = lock_memory()
-            self.rt_status["memory_locked"] = why is None
-            if why is None:
-                _record(f"mlockall(MCL_CURRENT) granted: {_resident_mb():.0f} MB locked", refused=False)
-            else:
-                _record(f"mlockall refused: {why}; memory not locked", refused=True)
         self._thread.start()
 
     def stop(self) -> None:

@@ -50,9 +50,10 @@ def run_main(args: argparse.Namespace) -> int:
         spec = dataclasses.replace(spec, rc=args.rc)
     seed = args.seed if args.seed is not None else (getattr(spec, "seed", None) or 0)
     if getattr(args, "rt_priority", None) is not None or getattr(args, "lock_memory", False):
-        from flightstack.runtime.attitude_thread import configure_realtime
+        from flightstack.runtime.attitude_thread import configure_realtime, lock_memory_now
 
         configure_realtime(args.rt_priority, bool(args.lock_memory))
+        lock_memory_now()  # before the vehicle is contacted: it may take a few hundred ms
     log_path = Path(args.log) if args.log else default_log_path(spec.name)
     result = fly_mission(
         spec,

@@ -97,6 +97,7 @@ class StandbyDaemon:
         self._stop = asyncio.Event()
         self._start_req: asyncio.Queue[tuple[str, str, str]] = asyncio.Queue(maxsize=1)
         self._exit_after_flight = False
+        self._rt_pending: list[tuple[str, str]] = []  # memory lock outcome for the next flight's log
         self._stop_signals = 0  # during the current flight
         self._kill_signals = 0
         self._switch = StartSwitchState()
@@ -252,6 +253,7 @@ class StandbyDaemon:
         from flightstack.telemetry import TelemetryLink
 
         configure_realtime(self.cfg.rt_priority, self.cfg.lock_memory)
+        self._lock_memory()
 
         if self.cfg.telemetry is not None:
             t = self.cfg.telemetry
@@ -284,6 +286,14 @@ class StandbyDaemon:
                 self._telemetry.text("standby: exiting")
                 self._telemetry.close()
         return 0
+
+    def _lock_memory(self) -> None:
+        """mlockall(MCL_CURRENT) in standby (at start and after each flight: the pages a flight
+        added), never as a flight begins; the outcome goes into the next flight's events."""
+        from flightstack.runtime.attitude_thread import lock_memory_now, take_realtime_events
+
+        lock_memory_now()
+        self._rt_pending = take_realtime_events()
 
     async def _open_socket(self) -> asyncio.AbstractServer:
         p = Path(self.cfg.socket_path)
@@ -537,6 +547,8 @@ class StandbyDaemon:
                 raise BackendUnreachable("stop signal before the flight started: not flown")
             self._flight = flight
             self._stop_signals = self._kill_signals = 0
+            for kind, detail in self._rt_pending:  # the memory lock made in standby
+                flight.event(0.0, kind, detail)
             task = loop.create_task(flight.run())
             while not task.done():
                 for kind, detail in take_realtime_events():  # the attitude thread's requests
@@ -586,6 +598,8 @@ class StandbyDaemon:
         if removed:
             log.warning("log retention removed %d old flight(s)", len(removed))
         self.current = None
+        if self.cfg.lock_memory:
+            self._lock_memory()
         flight_ended(self._switch)
         self._set_state("standby", f"last flight: {result.message}")
 

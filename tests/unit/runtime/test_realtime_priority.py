@@ -1,5 +1,5 @@
-"""The attitude thread's real-time requests (issue 19 item 5): SCHED_FIFO for the thread itself
-and mlockall(MCL_CURRENT) when configured; granted where the machine allows it (root here), and
+"""The real-time requests (issue 19 item 5): SCHED_FIFO for the attitude thread itself and
+mlockall(MCL_CURRENT) before a flight (lock_memory_now) when configured; granted where the machine allows it (root here), and
 refused cleanly (an event, the loop still ticking at normal priority) for an unprivileged user
 with RLIMIT_RTPRIO 0 and a tiny RLIMIT_MEMLOCK, in a process of its own."""
 
@@ -57,6 +57,7 @@ def test_granted_fifo_is_the_attitude_threads_own_and_memory_locked() -> None:
     at.take_realtime_events()
     at.configure_realtime(10, lock_memory=True)
     try:
+        assert at.lock_memory_now()
         th, policies = _run_loop(0.1)
     finally:
         at.configure_realtime()
@@ -64,7 +65,7 @@ def test_granted_fifo_is_the_attitude_threads_own_and_memory_locked() -> None:
             import ctypes
 
             ctypes.CDLL(None).munlockall()
-    assert th.rt_status == {"fifo": True, "memory_locked": True}
+    assert th.rt_status == {"fifo": True}
     assert policies and set(policies) == {os.SCHED_FIFO}  # inside the loop thread
     assert os.sched_getscheduler(0) == os.SCHED_OTHER  # the caller's thread is untouched
     ev = at.take_realtime_events()
@@ -75,8 +76,9 @@ def test_granted_fifo_is_the_attitude_threads_own_and_memory_locked() -> None:
 def test_not_configured_requests_nothing() -> None:
     at.configure_realtime()
     at.take_realtime_events()
+    assert not at.lock_memory_now()
     th, policies = _run_loop(0.05)
-    assert th.rt_status == {"fifo": None, "memory_locked": None}
+    assert th.rt_status == {"fifo": None}
     assert policies and set(policies) == {os.SCHED_OTHER} and at.take_realtime_events() == []
 
 
@@ -87,11 +89,12 @@ resource.setrlimit(resource.RLIMIT_MEMLOCK, (65536, 65536))
 from flightstack.runtime import attitude_thread as at
 from flightstack.runtime.stats import LoopStats
 at.configure_realtime(50, lock_memory=True)
+locked = at.lock_memory_now()
 stats = LoopStats("attitude", 0.002)
 pol = []
 th = at.RealtimeLoopThread("attitude", 0.002, lambda now: pol.append(os.sched_getscheduler(0)), stats)
 th.start(); time.sleep(0.2); th.stop()
-print(json.dumps({"status": th.rt_status, "events": at.take_realtime_events(), "ticks": len(pol),
+print(json.dumps({"status": th.rt_status, "locked": locked, "events": at.take_realtime_events(), "ticks": len(pol),
                   "policies": sorted(set(pol))}))
 """
 
@@ -106,7 +109,7 @@ def test_refused_requests_are_events_and_the_loop_still_runs(tmp_path: Path) -> 
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=60, cwd="/", env=env)
     assert out.returncode == 0, out.stderr
     res = json.loads(out.stdout)
-    assert res["status"] == {"fifo": False, "memory_locked": False}, res
+    assert res["status"] == {"fifo": False} and res["locked"] is False, res
     assert res["ticks"] > 20 and res["policies"] == [os.SCHED_OTHER], res
     details = [d for _, d in res["events"]]
     assert any("SCHED_FIFO priority 50 refused" in d and "RLIMIT_RTPRIO" in d for d in details), details
