@@ -418,7 +418,7 @@ class Px4DdsBackend:
             self.rc.publish_threadsafe(RcSample(now, 0.0, 0.0, 0.0, 0.0, override=True, present=True))
 
     def _match_echo(self, z: float, now: float) -> None:
-        for t_sent, tag in self._sent_tag:
+        for t_sent, tag in tuple(self._sent_tag):  # a snapshot: the attitude thread appends
             if tag == z:
                 self._echo.append((t_sent, now))
                 self._n["echo_matched"] += 1

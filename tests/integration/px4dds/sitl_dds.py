@@ -45,6 +45,16 @@ HUMMINGBIRD_SIH: dict[str, float] = {
     "SIH_T_TAU": 0.02,
     "MPC_THR_HOVER": 0.675 * 9.80665 / (4 * _TMAX),
 }
+# PX4's own rate loop flies every fallback (LAND, DESCEND): its gains are per normalised torque, and
+# the hummingbird turns a unit of it into 2.6x (roll, pitch) and 2.4x (yaw) the angular
+# acceleration of the default SIH quad, so PX4's defaults are scaled by 1/2.6 and 1/2.4 (with
+# the defaults it oscillated and flipped the vehicle on its landing)
+_RP, _YW = 1 / 2.6, 1 / 2.4
+HUMMINGBIRD_SIH.update({
+    "MC_ROLLRATE_P": 0.15 * _RP, "MC_ROLLRATE_I": 0.2 * _RP, "MC_ROLLRATE_D": 0.003 * _RP,
+    "MC_PITCHRATE_P": 0.15 * _RP, "MC_PITCHRATE_I": 0.2 * _RP, "MC_PITCHRATE_D": 0.003 * _RP,
+    "MC_YAWRATE_P": 0.2 * _YW, "MC_YAWRATE_I": 0.1 * _YW,
+})
 #: what docs/px4-dds.md recommends on top of stock for the px4dds backend
 DOC_PARAMS: dict[str, float] = {"COM_OF_LOSS_T": 0.5, "COM_OBL_RC_ACT": 4, "EKF2_ANGERR_INIT": 0.01}
 DDS_FLOAT = FLOAT_PARAMS | {k for k in HUMMINGBIRD_SIH} | {"COM_OF_LOSS_T"}
@@ -102,8 +112,13 @@ class Px4DdsSitl:
             q += f"&{k}={v}"
         return f"px4dds:udpin://127.0.0.1:{self.offboard_port}?{q}"
 
-    def start(self, timeout_s: float = 120.0) -> None:
+    def start(self, timeout_s: float = 120.0, param_cache: Path | None = None) -> None:
+        """``param_cache``: a parameters.bson saved by an earlier start with the same ``params``
+        (PX4 boots in ~4 s instead of ~37 s with EKF2_ANGERR_INIT saved); written after the start
+        when it does not exist."""
         self.workdir.mkdir(parents=True, exist_ok=True)
+        if param_cache is not None and param_cache.exists():
+            (self.workdir / "parameters.bson").write_bytes(param_cache.read_bytes())
         self.instance = _free_instance()
         ports = _free_udp_block(11)
         self.offboard_port, self.truth_port, self.agent_port = ports[0], ports[1], ports[9]
@@ -153,6 +168,9 @@ class Px4DdsSitl:
             raise RuntimeError(f"PX4 not ready within {timeout_s:.0f} s: {self.output()[-2000:]}")
         for name, value in self.params.items():
             self.param_set(name, value)
+        if param_cache is not None and not param_cache.exists() and (self.workdir / "parameters.bson").exists():
+            time.sleep(0.5)  # PX4 saves on a param set, from its own work queue
+            param_cache.write_bytes((self.workdir / "parameters.bson").read_bytes())
 
     def output(self) -> str:
         return self.out_path.read_text(errors="replace") if self.out_path.exists() else ""

@@ -43,13 +43,15 @@ pytestmark = [
 ]
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def px4(tmp_path_factory: pytest.TempPathFactory) -> Any:
+    """A fresh PX4 per test (a fallback landing can leave SIH's vehicle tipped over); after the
+    first boot the saved parameters make a boot take seconds."""
     pytest.importorskip("cyclonedds", reason="cyclonedds (pip install -e '.[px4dds]') is not installed")
     root = sitl_root()
     assert root is not None
     sitl = Px4DdsSitl(root, tmp_path_factory.mktemp("px4dds"), params={**DOC_PARAMS, **HUMMINGBIRD_SIH})
-    sitl.start()
+    sitl.start(param_cache=tmp_path_factory.getbasetemp() / "px4dds_parameters.bson")
     truth = SihTruth(sitl.truth_port)
     yield sitl, truth
     truth.close()
@@ -75,6 +77,15 @@ def _fly(tmp: Path, sitl: Px4DdsSitl, truth: SihTruth, mission: str, *extra: str
     finally:
         sender.close()
     return r, log, t0
+
+
+def _frozen(truth: SihTruth) -> Any:
+    """The truth samples so far, as an object truth_rmse reads (the live one keeps appending)."""
+    import copy
+
+    snap = copy.copy(truth)
+    snap.samples = list(truth.samples)
+    return snap
 
 
 def _att_rmse_deg(rows: list[dict[str, Any]], window: tuple[float, float]) -> dict[str, float]:
@@ -104,15 +115,6 @@ def _sim(mission: str, tmp: Path, window: tuple[float, float]) -> tuple[dict[str
     return {k: math.sqrt(v / n) for k, v in acc.items()}, _att_rmse_deg(rows, window)
 
 
-def _wait_disarmed(sitl: Px4DdsSitl, timeout_s: float = 40.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if "DISARMED" in sitl.shell("commander", "status").upper() or "disarmed" in sitl.shell(
-                "commander", "status"):
-            return
-        time.sleep(0.5)
-
-
 CASES = [
     ("missions/paper/case1_attitude.yaml", (10.0, 40.0)),
     ("missions/paper/case2_hover.yaml", (5.0, 62.0)),
@@ -126,12 +128,11 @@ def test_paper_case_on_px4_sih_over_dds(px4: Any, tmp_path: Path, mission: str, 
     """Exit 0; truth position RMSE (and Case I attitude RMSE) within 1.5x of the in-process
     simulator's on the same mission."""
     sitl, truth = px4
-    _wait_disarmed(sitl)
     r, log, t0 = _fly(tmp_path, sitl, truth, mission)
     rows = read_log(log)
     events = Path(str(log) + ".events.csv").read_text() if Path(str(log) + ".events.csv").exists() else ""
     assert r.returncode == 0, f"exit {r.returncode}: {r.stdout[-1500:]} {r.stderr[-1500:]}\n{events[-3000:]}"
-    got = truth_rmse(rows, truth, t0, window)
+    got = truth_rmse(rows, _frozen(truth), t0, window)
     att = _att_rmse_deg(rows, window)
     sim_pos, sim_att = _sim(mission, tmp_path, window)
     meta = json.loads(Path(str(log) + ".meta.json").read_text()) if Path(str(log) + ".meta.json").exists() else {}
@@ -149,7 +150,6 @@ def test_frozen_attitude_loop_in_flight(px4: Any, tmp_path: Path) -> None:
     offboard within 0.3 s (+ the mode command's round trip); how long PX4 flew the last torque
     and what it did then are recorded."""
     sitl, truth = px4
-    _wait_disarmed(sitl)
     freeze = (
         "import time, sys\n"
         "from drivers.px4dds_backend import Px4DdsBackend as B\n"
@@ -191,7 +191,6 @@ def test_killed_stack_in_flight(px4: Any, tmp_path: Path) -> None:
     """SIGKILL of the whole stack in a hover: PX4 keeps the last torque until COM_OF_LOSS_T, then
     fails over (no position: descends) and lands; the figures go to the results file."""
     sitl, truth = px4
-    _wait_disarmed(sitl)
     log = tmp_path / "flight.csv"
     sender = TruthFlowSender(truth, _free_udp_block(1)[0])
     try:
