@@ -145,52 +145,93 @@ def test_paper_case_on_px4_sih_over_dds(px4: Any, tmp_path: Path, mission: str, 
             assert att[k] <= 1.5 * sim_att[k] + 0.05, (k, att, sim_att)
 
 
+class StatusWatch:
+    """An observer of PX4's vehicle_status on DDS (its own participant): (monotonic time,
+    nav_state, armed) at every change."""
+
+    def __init__(self, sitl: Px4DdsSitl) -> None:
+        from drivers.px4dds_link import DdsLink
+
+        self.changes: list[tuple[float, int, bool]] = []
+        self._link = DdsLink(sitl.domain, sitl.namespace, self._on)
+        self._link.start()
+
+    def _on(self, name: str, s: Any, now: float) -> None:
+        if name != "vehicle_status":
+            return
+        key = (int(s.nav_state), int(s.arming_state) == 2)
+        if not self.changes or self.changes[-1][1:] != key:
+            self.changes.append((now, *key))
+
+    def close(self) -> None:
+        self._link.stop()
+
+
+FREEZE = (
+    "import json, sys, time\n"
+    "from drivers.px4dds_backend import Px4DdsBackend as B\n"
+    "out = open(sys.argv[-1], 'a')\n"
+    "orig_send, orig_event = B.send_thrust_torque_nowait, B._event\n"
+    "st = {'t0': None, 'done': False}\n"
+    "def send(self, cmd):\n"
+    "    if st['t0'] is None and self._engaged: st['t0'] = time.monotonic()\n"
+    "    if not st['done'] and st['t0'] is not None and time.monotonic() - st['t0'] > FREEZE_AFTER_S:\n"
+    "        st['done'] = True\n"
+    "        out.write(json.dumps([time.monotonic(), 'freeze', '']) + '\\n'); out.flush()\n"
+    "        time.sleep(2.0)  # the attitude thread stalls; the watchdog thread runs on\n"
+    "    return orig_send(self, cmd)\n"
+    "def event(self, kind, detail):\n"
+    "    out.write(json.dumps([time.monotonic(), kind, detail]) + '\\n'); out.flush()\n"
+    "    return orig_event(self, kind, detail)\n"
+    "B.send_thrust_torque_nowait, B._event = send, event\n"
+    "from flightstack.cli import main\n"
+    "sys.exit(main(sys.argv[1:-1]))\n"
+)
+
+
+def _after(changes: list[tuple[float, int, bool]], t: float) -> list[tuple[float, int, bool]]:
+    return [c for c in changes if c[0] >= t]
+
+
 def test_frozen_attitude_loop_in_flight(px4: Any, tmp_path: Path) -> None:
     """The attitude thread blocks for 2 s in a hover: the backend's watchdog takes PX4 out of
-    offboard within 0.3 s (+ the mode command's round trip); how long PX4 flew the last torque
-    and what it did then are recorded."""
+    offboard; PX4 flew the last torque from the freeze until it left offboard."""
     sitl, truth = px4
-    freeze = (
-        "import time, sys\n"
-        "from drivers.px4dds_backend import Px4DdsBackend as B\n"
-        "orig = B.send_thrust_torque_nowait\n"
-        "st = {'t0': None, 'done': False}\n"
-        "def patched(self, cmd):\n"
-        "    if st['t0'] is None and self._engaged: st['t0'] = time.monotonic()\n"
-        "    if not st['done'] and st['t0'] is not None and time.monotonic() - st['t0'] > 12.0:\n"
-        "        st['done'] = True\n"
-        "        open(sys.argv[-1], 'w').write(repr(time.monotonic()))\n"
-        "        time.sleep(2.0)\n"
-        "    return orig(self, cmd)\n"
-        "B.send_thrust_torque_nowait = patched\n"
-        "from flightstack.cli import main\n"
-        "sys.exit(main(sys.argv[1:-1]))\n"
-    )
-    stamp = tmp_path / "freeze_t"
+    watch = StatusWatch(sitl)
+    ev_path = tmp_path / "events.jsonl"
     log = tmp_path / "flight.csv"
     sender = TruthFlowSender(truth, _free_udp_block(1)[0])
     try:
         r = subprocess.run(
-            [sys.executable, "-c", freeze, "run", "missions/paper/case2_hover.yaml", "--backend", sitl.backend_uri(),
-             "--flow", f"udpin:127.0.0.1:{sender.port}", "--rc", "optional", "--log", str(log), "--quiet",
-             str(stamp)],
+            [sys.executable, "-c", FREEZE.replace("FREEZE_AFTER_S", "12.0"), "run", "missions/paper/case2_hover.yaml",
+             "--backend", sitl.backend_uri(), "--flow", f"udpin:127.0.0.1:{sender.port}", "--rc", "optional",
+             "--log", str(log), "--quiet", str(ev_path)],
             cwd=REPO, env=ENV, capture_output=True, text=True, timeout=200,
         )
+        time.sleep(3.0)
     finally:
         sender.close()
-    events = Path(str(log) + ".events.csv").read_text()
-    assert "px4dds_watchdog_trip" in events, events[-3000:]
-    t_freeze = float(stamp.read_text())
-    px4_out = sitl.output()
-    _record(test="frozen_attitude_loop", exit=r.returncode, events=events[-4000:], t_freeze=t_freeze,
-            px4_tail=px4_out[-3000:])
-    assert r.returncode in (0, 1, 3, 4), r.stderr[-2000:]
+        watch.close()
+    evs = [json.loads(x) for x in ev_path.read_text().splitlines()]
+    t_freeze = next(t for t, k, _ in evs if k == "freeze")
+    t_trip = next(t for t, k, _ in evs if k == "px4dds_watchdog_trip")
+    left = next(c for c in _after(watch.changes, t_freeze) if c[1] != 14)
+    zs = [s.d_m for s in _frozen(truth).samples if t_freeze <= s.mono_s <= t_freeze + 3.0]
+    z0 = zs[0] if zs else math.nan
+    res = {"test": "frozen_attitude_loop", "exit": r.returncode, "trip_after_freeze_s": t_trip - t_freeze,
+           "px4_left_offboard_after_freeze_s": left[0] - t_freeze, "px4_mode_after": left[1],
+           "z_change_in_3s_m": (max(zs) - z0, min(zs) - z0) if zs else None,
+           "status_changes": [(round(c[0] - t_freeze, 3), c[1], c[2]) for c in watch.changes]}
+    _record(**res)
+    assert 0.3 <= t_trip - t_freeze <= 0.45, res
+    assert left[0] - t_freeze <= 1.0, res
 
 
 def test_killed_stack_in_flight(px4: Any, tmp_path: Path) -> None:
-    """SIGKILL of the whole stack in a hover: PX4 keeps the last torque until COM_OF_LOSS_T, then
+    """SIGKILL of the whole stack in a hover: PX4 flies the last torque until COM_OF_LOSS_T, then
     fails over (no position: descends) and lands; the figures go to the results file."""
     sitl, truth = px4
+    watch = StatusWatch(sitl)
     log = tmp_path / "flight.csv"
     sender = TruthFlowSender(truth, _free_udp_block(1)[0])
     try:
@@ -200,23 +241,26 @@ def test_killed_stack_in_flight(px4: Any, tmp_path: Path) -> None:
             cwd=REPO, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
         )
         deadline = time.monotonic() + 90
-        while time.monotonic() < deadline:
-            if log.exists() and "mission" in log.read_text()[-4000:]:
-                break
-            time.sleep(0.5)
-        time.sleep(8.0)
-        n_before = len(truth.samples)
-        z_kill = truth.samples[-1].d_m
+        while time.monotonic() < deadline and not any(c[1] == 14 and c[2] for c in watch.changes):
+            time.sleep(0.2)
+        time.sleep(12.0)
         t_kill = time.monotonic()
         os.killpg(p.pid, signal.SIGKILL)
         p.wait(10)
-        out_before = len(sitl.output())
-        time.sleep(25.0)
+        time.sleep(30.0)
     finally:
         sender.close()
-    tail = sitl.output()[out_before:]
-    after = truth.samples[n_before:]
-    z_after = [s.d_m for s in after]
-    _record(test="killed_stack", t_kill=t_kill, z_kill_m=z_kill, z_min_m=min(z_after), z_max_m=max(z_after),
-            z_end_m=z_after[-1], px4_after=tail[-3000:])
-    assert "failsafe" in tail.lower() or "offboard" in tail.lower(), tail[-2000:]
+        watch.close()
+    after = _after(watch.changes, t_kill)
+    zs = [(s.mono_s - t_kill, s.d_m) for s in _frozen(truth).samples if s.mono_s >= t_kill - 0.5]
+    left = next((c for c in after if c[1] != 14), None)
+    disarmed = next((c for c in after if not c[2]), None)
+    res = {"test": "killed_stack", "com_of_loss_t_s": DOC_PARAMS["COM_OF_LOSS_T"],
+           "px4_left_offboard_after_kill_s": left[0] - t_kill if left else None,
+           "px4_mode_after": left[1] if left else None,
+           "disarmed_after_kill_s": disarmed[0] - t_kill if disarmed else None,
+           "z_at_kill_m": zs[0][1] if zs else None, "z_min_max_after_m": (min(z for _, z in zs), max(z for _, z in zs)),
+           "status_changes": [(round(c[0] - t_kill, 3), c[1], c[2]) for c in after]}
+    _record(**res)
+    assert left is not None and left[0] - t_kill <= DOC_PARAMS["COM_OF_LOSS_T"] + 1.0, res
+    assert disarmed is not None, res
