@@ -364,7 +364,9 @@ class LinkSinks:
 
 
 class _ModeRequest:
-    __slots__ = ("chain", "idx", "sends", "next_send_s", "started_s", "reason", "future", "results")
+    __slots__ = (
+        "chain", "idx", "sends", "next_send_s", "started_s", "reason", "future", "results", "accepted"
+    )
 
     def __init__(self, chain: tuple[Px4Mode, ...], reason: str, now_s: float) -> None:
         self.chain = chain
@@ -375,6 +377,9 @@ class _ModeRequest:
         self.reason = reason
         self.future: concurrent.futures.Future[str] = concurrent.futures.Future()
         self.results: list[str] = []
+        # a mode the vehicle ACKed as accepted: wait for its heartbeat (PX4 sends HEARTBEAT at
+        # 1 Hz on its onboard link) instead of moving down the chain or giving up
+        self.accepted: Px4Mode | None = None
 
 
 def _text(raw: Any) -> str:
@@ -917,6 +922,7 @@ class VehicleLink:
             mode = req.chain[req.idx]
             req.results.append(f"{mode.name}:{result}")
             if result in (mavlink2.MAV_RESULT_ACCEPTED, mavlink2.MAV_RESULT_IN_PROGRESS):
+                req.accepted = mode
                 return  # the heartbeat confirms it
             req.idx += 1  # refused: next mode of the chain, at once
             req.sends = 0
@@ -999,6 +1005,8 @@ class VehicleLink:
         if st.heartbeats and (st.mode is not Px4Mode.OFFBOARD or not st.armed):
             self._finish_request(req, st.mode_name)
             return
+        if req.accepted is not None and now - req.started_s <= MODE_REQUEST_TIMEOUT_S:
+            return  # accepted: the next heartbeat shows it (measured on PX4 v1.15 SITL: up to 1 s)
         if now - req.started_s > MODE_REQUEST_TIMEOUT_S or req.idx >= len(req.chain):
             with self._lock:
                 if self._req is not req:

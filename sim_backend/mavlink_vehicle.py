@@ -277,6 +277,12 @@ class Px4Commander:
         self.rc_ever = rc_present
         self.attitude_valid = True
         self.preflight_failure: str | None = None  # a failing PX4 health check: its STATUSTEXT
+        #: PX4 v1.15 (``rcAndDataLinkCheck.cpp``: "Manual control check is in modeCheck as mode
+        #: requirement"): arming needs manual control only in a mode that needs it; the SITL armed
+        #: in OFFBOARD without an RC. False: always (the stricter rule the tests were built on)
+        self.manual_control_by_mode = False
+        #: on the ground this long before it counts as landed (0 when a land detector decides)
+        self.land_detect_s = LAND_DETECT_S
         self.armed = False
         self.user_mode = Px4Mode.POSCTL  # PX4's initial user intention
         self.mode_after_disarm = Px4Mode.POSCTL
@@ -388,6 +394,8 @@ class Px4Commander:
         if not self.attitude_valid:
             return Outcome(MAV_RESULT_TEMPORARILY_REJECTED, "Arming denied: attitude estimate invalid")
         excepted = mode is Px4Mode.OFFBOARD and int(self.p["COM_RCL_EXCEPT"]) & COM_RCL_EXCEPT_OFFBOARD_BIT
+        if self.manual_control_by_mode:
+            excepted = excepted or not mode.needs_manual_control
         if not self.manual_control_ok() and not excepted:
             return Outcome(MAV_RESULT_TEMPORARILY_REJECTED, "Preflight Fail: No manual control input")
         reason = self.cannot_run(mode, t_s)
@@ -495,7 +503,7 @@ class Px4Commander:
             if (
                 self.took_off
                 and self.p["COM_DISARM_LAND"] >= 0
-                and grounded >= LAND_DETECT_S + self.p["COM_DISARM_LAND"]
+                and grounded >= self.land_detect_s + self.p["COM_DISARM_LAND"]
             ):
                 self.disarm(t_s, "auto-disarm: landed")
                 return
@@ -579,6 +587,55 @@ class _OffboardSetpoint:
     thrust_norm: float
     yaw_rate_rad_s: float | None
     rates_frd_rad_s: tuple[float, float, float] | None  # body-rate mode (type_mask bit 7)
+
+
+# PX4 v1.15 MulticopterLandDetector (defaults): MPC_THR_MIN, MPC_MANTHR_MIN, LNDMC_Z_VEL_MAX,
+# LNDMC_ROT_MAX, LNDMC_TRIG_TIME (each of its three stages holds for a third of it)
+MPC_THR_MIN = 0.08
+MPC_MANTHR_MIN = 0.08
+LNDMC_Z_VEL_MAX_M_S = 0.25
+LNDMC_ROT_MAX_RAD_S = math.radians(20.0)
+LNDMC_TRIG_TIME_S = 1.0
+LAND_THRUST_RAMP_1_S = 1.0  # PX4's auto-land lowers the thrust to MPC_THR_MIN after ground contact
+
+
+class Px4LandDetector:
+    """PX4 v1.15's multicopter land detector as it works with attitude setpoints (pure).
+
+    Stages (``MulticopterLandDetector.cpp``), each a hysteresis of ``LNDMC_TRIG_TIME / 3`` on the
+    way down and released at once: *ground contact* = normalised thrust setpoint at or below
+    ``MPC_THR_MIN + 0.6 (hover - MPC_THR_MIN)`` and |vz| < ``LNDMC_Z_VEL_MAX``; *maybe landed* =
+    ground contact and thrust at or below ``MPC_MANTHR_MIN + 0.01`` and body rates under
+    ``LNDMC_ROT_MAX``; *landed* = maybe landed held. Airborne again at once when a stage's
+    condition fails (PX4 releases landed on a climb or thrust well above idle). Disarmed: landed.
+    """
+
+    def __init__(self) -> None:
+        self.ground_contact = False
+        self.maybe_landed = False
+        self.landed = True
+        self._since: list[float | None] = [None, None, None]
+
+    def _hold(self, k: int, cond: bool, t_s: float) -> bool:
+        if not cond:
+            self._since[k] = None
+            return False
+        if self._since[k] is None:
+            self._since[k] = t_s
+        since = self._since[k]
+        return since is not None and t_s - since >= LNDMC_TRIG_TIME_S / 3.0
+
+    def update(self, t_s: float, *, armed: bool, thrust_norm: float, hover_norm: float, vz_m_s: float,
+               rate_rad_s: float) -> None:
+        if not armed:
+            self.ground_contact = self.maybe_landed = self.landed = True
+            self._since = [t_s - LNDMC_TRIG_TIME_S] * 3
+            return
+        low = thrust_norm <= MPC_THR_MIN + 0.6 * (hover_norm - MPC_THR_MIN)
+        self.ground_contact = self._hold(0, low and abs(vz_m_s) < LNDMC_Z_VEL_MAX_M_S, t_s)
+        idle = thrust_norm <= MPC_MANTHR_MIN + 0.01 and rate_rad_s < LNDMC_ROT_MAX_RAD_S
+        self.maybe_landed = self._hold(1, self.ground_contact and idle, t_s)
+        self.landed = self._hold(2, self.maybe_landed, t_s)
 
 
 class ModeController:
@@ -773,6 +830,8 @@ class MavlinkVehicle:
         sitl_profile: bool = False,
         start_switch_channel: int = DEFAULT_START_SWITCH_CHANNEL,
         start_switch_file: str | None = None,
+        land_detector: bool | None = None,
+        yaw_offset_local_frame: bool = False,
     ) -> None:
         if not (math.isfinite(clock_skew) and 0.9 <= clock_skew <= 1.1):
             raise ConfigError(f"clock skew must be within 0.9-1.1, got {clock_skew!r}", where="--clock-skew")
@@ -782,9 +841,17 @@ class MavlinkVehicle:
         self.clock_skew = clock_skew
         #: the vehicle's heading estimate minus the true heading (PX4 EKF2 on SIH: about 6 deg)
         self.yaw_offset_rad = yaw_offset_rad
+        #: the offset rotates LOCAL_POSITION_NED too (an EKF2 on flow or vision, whose local frame
+        #: follows its heading); False: only the attitude (EKF2 on GNSS, as SIH: the position is
+        #: true NED while the heading is off)
+        self.yaw_offset_local_frame = yaw_offset_local_frame
         #: what a stock PX4 v1.15 SITL did (px4 SITL observations in docs/px4.md): boots in HOLD,
         #: its onboard-link stream rates, no RC_CHANNELS without an RC, STATUSTEXT ending in a tab
         self.sitl_profile = sitl_profile
+        #: PX4's land detector (thrust near idle, |vz| and rates small, about 1 s) instead of the
+        #: plant's ground contact; default: with the SITL profile
+        use_ld = sitl_profile if land_detector is None else land_detector
+        self.px4_land = Px4LandDetector() if use_ld else None
         self.url = url
         self.flow_url = flow_url
         self.duration_s = duration_s
@@ -800,12 +867,22 @@ class MavlinkVehicle:
         self.mass_kg = float(veh.mass_kg)
         self.max_thrust_n = float(veh.max_total_thrust_n())  # nominal model: what the firmware is told
         hover_norm = round(self.mass_kg * G_M_S2 / self.max_thrust_n, 2)
+        if sitl_profile:
+            # SIH's quadrotor hovers at MPC_THR_HOVER 0.5 (learned 0.47-0.51 in flight): its
+            # normalised thrust spans twice the weight
+            hover_norm = 0.5
+            self.max_thrust_n = self.mass_kg * G_M_S2 / hover_norm
         merged: dict[str, float] = {"MPC_THR_HOVER": hover_norm}  # a tuned airframe's value (nominal model)
         merged.update(params or {})
         self.cmd = Px4Commander(merged, has_position=position_estimate, rc_present=rc)
         self.cmd.preflight_failure = preflight_failure
+        if self.px4_land is not None:
+            self.cmd.land_detect_s = 0.0
+        self._thrust_norm_cmd = 0.0  # the last thrust the vehicle flew, normalised
+        self._land_thrust_n: float | None = None  # the auto-land ramp after ground contact
         if sitl_profile:
             self.cmd.user_mode = self.cmd.mode_after_disarm = Px4Mode.HOLD  # PX4 boots in HOLD
+            self.cmd.manual_control_by_mode = True
         self.ctrl = ModeController(
             mass_kg=self.mass_kg, max_thrust_n=self.max_thrust_n, hover_norm=self.cmd.p["MPC_THR_HOVER"]
         )
@@ -910,7 +987,7 @@ class MavlinkVehicle:
         self._poll_start_switch(t)
         truth = self.sim.truth()
         cmd = self.cmd
-        cmd.update(t, on_ground=bool(truth.on_ground), sticks=self._sticks)
+        cmd.update(t, on_ground=self._on_ground(t, truth), sticks=self._sticks)
         if cmd.armed and self._first_arm_s is None:
             # the pilot's clock: mission time 0 is when the backend's arm() returns, which is
             # when PX4's spool-up after the first arming ends (docs/px4.md)
@@ -931,6 +1008,18 @@ class MavlinkVehicle:
                 armed=cmd.armed,
                 behaviour=cmd.behaviour(t),
             )
+
+    def _on_ground(self, t: float, truth: Any) -> bool:
+        """Landed as the vehicle's own land detector says (or the plant's ground contact)."""
+        ld = self.px4_land
+        if ld is None:
+            return bool(truth.on_ground)
+        imu = self._imu
+        rate = math.sqrt(imu.rate_x_rad_s ** 2 + imu.rate_y_rad_s ** 2) if imu is not None else 0.0
+        ld.update(t, armed=self.cmd.armed, thrust_norm=self._thrust_norm_cmd,
+                  hover_norm=self.ctrl.hover_thrust_n / self.max_thrust_n, vz_m_s=float(truth.vel_ned_m_s[2]),
+                  rate_rad_s=rate)
+        return ld.landed
 
     # ------------------------------------------------------------------ flying
     def _fly(self, t: float, dt: float, truth: Any) -> None:
@@ -975,6 +1064,17 @@ class MavlinkVehicle:
                 (self._home[0], self._home[1]),
                 cmd.p["MPC_LAND_SPEED"],
             )
+            ld = self.px4_land
+            if ld is not None and b in (LAND_B, DESCEND_B) and ld.ground_contact:
+                # PX4's auto-land after ground contact: thrust down to MPC_THR_MIN, so that its
+                # land detector sees idle thrust and can declare landed and disarm
+                prev = thrust if self._land_thrust_n is None else self._land_thrust_n
+                floor = MPC_THR_MIN * self.max_thrust_n
+                thrust = max(floor, min(thrust, prev - LAND_THRUST_RAMP_1_S * self.max_thrust_n * dt))
+                self._land_thrust_n = thrust
+            else:
+                self._land_thrust_n = None
+        self._thrust_norm_cmd = thrust / self.max_thrust_n if self.max_thrust_n > 0 else 0.0
         self.sim.command_attitude(roll, pitch, yaw, thrust, yaw_rate_rad_s=yaw_rate)
         if imu is not None:
             self.ctrl.observe(thrust, imu.acc_z_m_s2, dt, in_air=not truth.on_ground)
@@ -1112,7 +1212,7 @@ class MavlinkVehicle:
                     tr = self.sim.truth()
                     self._home = tr.pos_ned_m  # PX4 sets home at arming
             elif action == 0:
-                out = cmd.request_disarm(t, forced=forced, landed=bool(self.sim.truth().on_ground))
+                out = cmd.request_disarm(t, forced=forced, landed=self._landed_now())
             else:
                 out = Outcome(MAV_RESULT_DENIED, "Unsupported ARM_DISARM param")
         elif c == mavlink2.MAV_CMD_DO_SET_MODE:
@@ -1293,8 +1393,11 @@ class MavlinkVehicle:
             cmd.events.clear()
         if cmd.changed:
             cmd.changed = False
-            self._heartbeat()  # right after the change, as PX4 does (mavsdk-probe.md)
-            self._next_hb_s = t + HEARTBEAT_PERIOD_S
+            if not self.sitl_profile:
+                # right after the change, as MAVSDK's probe vehicle does; PX4 v1.15 SITL's onboard
+                # link does not: the mode shows on its next 1 Hz heartbeat (up to 1 s later)
+                self._heartbeat()
+                self._next_hb_s = t + HEARTBEAT_PERIOD_S
 
     def _collect(self) -> None:
         batch = self.sim.take_samples()
@@ -1372,6 +1475,11 @@ class MavlinkVehicle:
             elif name == "LOCAL_POSITION_NED" and self.cmd.has_position:
                 tr = self.sim.truth()
                 p, v = tr.pos_ned_m, tr.vel_ned_m_s
+                if self.yaw_offset_local_frame and self.yaw_offset_rad:
+                    # an EKF2 without GNSS (flow, vision) keeps its local frame on its own heading
+                    c, sn = math.cos(self.yaw_offset_rad), math.sin(self.yaw_offset_rad)
+                    p = (c * p[0] - sn * p[1], sn * p[0] + c * p[1], p[2])
+                    v = (c * v[0] - sn * v[1], sn * v[0] + c * v[1], v[2])
                 self._send(
                     mavlink2.MAVLink_local_position_ned_message(boot_ms, p[0], p[1], p[2], v[0], v[1], v[2])
                 )
@@ -1444,11 +1552,14 @@ class MavlinkVehicle:
         ch[sw - 1] = 2000 if self.start_switch_on else 1000
         self._send(mavlink2.MAVLink_rc_channels_message(boot_ms, max(8, sw), *ch, 200))
 
+    def _landed_now(self) -> bool:
+        return self.px4_land.landed if self.px4_land is not None else bool(self.sim.truth().on_ground)
+
     def _landed_state(self) -> int:
         cmd = self.cmd
         if not cmd.armed:
             return mavlink2.MAV_LANDED_STATE_ON_GROUND
-        on_ground = bool(self.sim.truth().on_ground)
+        on_ground = self._landed_now()
         if on_ground:
             return mavlink2.MAV_LANDED_STATE_ON_GROUND
         b = cmd.behaviour(self._t_s)
@@ -1580,6 +1691,8 @@ def run_mavlink_vehicle(
     sitl_profile: bool = False,
     start_switch_channel: int = DEFAULT_START_SWITCH_CHANNEL,
     start_switch_file: str | None = None,
+    land_detector: bool | None = None,
+    yaw_offset_local_frame: bool = False,
 ) -> int:
     """Run the simulated PX4 vehicle until SIGINT/SIGTERM or ``duration_s`` (blocking).
 
@@ -1606,6 +1719,8 @@ def run_mavlink_vehicle(
         sitl_profile=sitl_profile,
         start_switch_channel=start_switch_channel,
         start_switch_file=start_switch_file,
+        land_detector=land_detector,
+        yaw_offset_local_frame=yaw_offset_local_frame,
     )
     return run_with_signals(
         veh.run,
@@ -1656,6 +1771,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--clock-skew", type=float, default=1.0, help="autopilot clock rate vs wall time")
     ap.add_argument("--yaw-offset-deg", type=float, default=0.0, help="EKF heading error")
     ap.add_argument("--sitl-profile", action="store_true", help="behave like a stock PX4 v1.15 SITL")
+    ap.add_argument("--yaw-offset-local-frame", action="store_true",
+                    help="the yaw offset rotates LOCAL_POSITION_NED too (EKF2 without GNSS)")
+    ld = ap.add_mutually_exclusive_group()
+    ld.add_argument("--px4-land-detector", dest="land_detector", action="store_true", default=None,
+                    help="PX4's land detector timing (default with --sitl-profile)")
+    ld.add_argument("--plant-land-detector", dest="land_detector", action="store_false",
+                    help="landed = the plant's ground contact for 0.5 s")
     ap.add_argument("--start-switch-channel", type=int, default=DEFAULT_START_SWITCH_CHANNEL)
     ap.add_argument("--start-switch-file", default=None, metavar="FILE", help="on/off: the start switch")
     args = ap.parse_args(argv)
@@ -1681,6 +1803,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             sitl_profile=args.sitl_profile,
             start_switch_channel=args.start_switch_channel,
             start_switch_file=args.start_switch_file,
+            land_detector=args.land_detector,
+            yaw_offset_local_frame=args.yaw_offset_local_frame,
         )
     except (ConfigError, ValueError, IndexError) as exc:
         sys.stderr.write(f"sim-vehicle: error: {exc}\n")

@@ -75,6 +75,7 @@ class Px4Sitl:
     offboard_port: int = 0
     truth_port: int = 0
     out_path: Path | None = None
+    _env: dict[str, str] = field(default_factory=dict)
 
     def start(self, timeout_s: float = 90.0) -> None:
         self.workdir.mkdir(parents=True, exist_ok=True)
@@ -96,13 +97,24 @@ class Px4Sitl:
             "PX4_GIMBAL_PORT_REMOTE": str(ports[8]),
             "PX4_SIH_TRUTH_RATE": "100",
         }
+        self._env = env
+        self._launch(timeout_s)
+        for name, value in self.params.items():
+            self.param_set(name, value)
+        if REBOOT_PARAMS & set(self.params):
+            # EKF2 reads these at its start only: save them and boot again on the same ports
+            self.shell("param", "save")
+            self.stop()
+            self._launch(timeout_s)
+
+    def _launch(self, timeout_s: float) -> None:
         build = self.root / "build/px4_sitl_default"
         self.out_path = self.workdir / "px4.out"
         with open(self.out_path, "wb") as out:
             self.proc = subprocess.Popen(
                 [str(build / "bin/px4"), "-d", "-i", str(self.instance), "-w", str(self.workdir), str(build / "etc")],
                 cwd=self.workdir,
-                env=env,
+                env=self._env,
                 stdin=subprocess.DEVNULL,
                 stdout=out,
                 stderr=subprocess.STDOUT,
@@ -118,8 +130,6 @@ class Px4Sitl:
         else:
             self.stop()
             raise RuntimeError(f"PX4 not ready within {timeout_s:.0f} s: {self.output()[-2000:]}")
-        for name, value in self.params.items():
-            self.param_set(name, value)
 
     def output(self) -> str:
         return self.out_path.read_text(errors="replace") if self.out_path and self.out_path.exists() else ""
@@ -152,7 +162,9 @@ class Px4Sitl:
             p.wait(5.0)
 
 
-FLOAT_PARAMS = frozenset({"COM_OF_LOSS_T", "MPC_THR_HOVER", "EKF2_ANGERR_INIT", "MPC_LAND_SPEED"})
+#: parameters PX4 applies only at boot (EKF2's height reference and aiding sources)
+REBOOT_PARAMS = frozenset({"EKF2_HGT_REF", "EKF2_GPS_CTRL", "EKF2_RNG_CTRL", "EKF2_BARO_CTRL"})
+FLOAT_PARAMS = frozenset({"COM_OF_LOSS_T", "MPC_THR_HOVER", "EKF2_ANGERR_INIT", "MPC_LAND_SPEED", "EKF2_GND_EFF_DZ"})
 
 
 @dataclass
@@ -162,6 +174,7 @@ class TruthSample:
     e_m: float
     d_m: float
     yaw_rad: float
+    q: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)  # body -> NED (w, x, y, z)
 
 
 class SihTruth:
@@ -171,9 +184,35 @@ class SihTruth:
         self.conn = open_mavlink(f"udpin:127.0.0.1:{port}", source_system=246, source_component=198)
         self.samples: list[TruthSample] = []
         self._ref: tuple[float, float, float] | None = None
+        self._arrivals: list[float] = []
+        self._last_stamp: float | None = None
         self._stop = threading.Event()
         self._t = threading.Thread(target=self._run, name="sih-truth", daemon=True)
         self._t.start()
+
+    def _stamp(self, arrival_s: float) -> float:
+        """The sample's time: the lower envelope of arrival times at PX4's own sending rate.
+
+        PX4 streams HIL_STATE_QUATERNION at a fixed rate of its own clock but leaves its time 0.
+        Stamping on arrival alone would put samples that this thread read late in one burst at
+        one instant, and anything differentiating the truth (the flow sender) would see a
+        velocity spike; so each sample is stamped no later than one measured period after the
+        previous one (and no earlier than its arrival would allow).
+        """
+        arr = self._arrivals
+        arr.append(arrival_s)
+        if len(arr) > 400:
+            del arr[:200]
+        prev = self._last_stamp
+        if prev is None:
+            stamp = arrival_s
+        else:
+            n = min(len(arr) - 1, 200)
+            period = (arr[-1] - arr[-1 - n]) / n if n >= 50 else 0.01
+            # 10 % faster than the rate, so stamps that fell behind after a burst catch up in ~0.5 s
+            stamp = max(min(arrival_s, prev + 1.1 * period), prev + 0.2 * period)
+        self._last_stamp = stamp
+        return stamp
 
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -183,6 +222,7 @@ class SihTruth:
                 continue
             if msg.get_type() != "HIL_STATE_QUATERNION":
                 continue
+            stamp = self._stamp(time.monotonic())
             lat, lon, alt = msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3
             if self._ref is None:
                 self._ref = (lat, lon, alt)
@@ -191,7 +231,7 @@ class SihTruth:
             e = math.radians(lon - lo0) * EARTH_R_M * math.cos(math.radians(la0))
             w, x, y, z = (float(v) for v in msg.attitude_quaternion)
             yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-            self.samples.append(TruthSample(time.monotonic(), n, e, -(alt - al0), yaw))
+            self.samples.append(TruthSample(stamp, n, e, -(alt - al0), yaw, (w, x, y, z)))
 
     def close(self) -> None:
         self._stop.set()
@@ -212,12 +252,18 @@ class SihTruth:
         return s[lo]
 
 
+def _cell(v: str | None) -> Any:
+    if v in ("", None):
+        return v
+    try:
+        return float(v)
+    except ValueError:
+        return v  # mode, phase
+
+
 def read_log(path: Path) -> list[dict[str, Any]]:
     with open(path, newline="") as f:
-        return [
-            {k: (float(v) if v not in ("", None) and k != "mode" else v) for k, v in row.items()}
-            for row in csv.DictReader(f)
-        ]
+        return [{k: _cell(v) for k, v in row.items()} for row in csv.DictReader(f)]
 
 
 def truth_rmse(
@@ -279,3 +325,180 @@ def truth_rmse(
     out["time_shift_s"] = best[1]
     out["rows"] = float(n)
     return out
+
+
+# ---------------------------------------------------------------------------------------------
+# A PX4FLOW made from SIH's truth (test equipment: SIH simulates no optical flow)
+
+
+def _qmul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
+
+
+def _qnorm(q: tuple[float, ...]) -> tuple[float, float, float, float]:
+    n = math.sqrt(sum(v * v for v in q)) or 1.0
+    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+
+
+def _qlerp(a: tuple[float, ...], b: tuple[float, ...], f: float) -> tuple[float, float, float, float]:
+    if sum(x * y for x, y in zip(a, b, strict=True)) < 0.0:
+        b = tuple(-v for v in b)
+    return _qnorm(tuple(x + (y - x) * f for x, y in zip(a, b, strict=True)))
+
+
+def _ned_to_body(q: tuple[float, ...], v: tuple[float, float, float]) -> tuple[float, float, float]:
+    """v (NED) in the body frame of attitude q (body -> NED): q* v q."""
+    w, x, y, z = q
+    qc = (w, -x, -y, -z)
+    r = _qmul(_qmul(qc, (0.0, *v)), q)
+    return r[1], r[2], r[3]
+
+
+def _rotvec(q: tuple[float, ...]) -> tuple[float, float, float]:
+    w, x, y, z = q if q[0] >= 0.0 else tuple(-v for v in q)
+    s = math.sqrt(x * x + y * y + z * z)
+    if s < 1e-12:
+        return 2.0 * x, 2.0 * y, 2.0 * z
+    ang = 2.0 * math.atan2(s, w)
+    return ang * x / s, ang * y / s, ang * z / s
+
+
+@dataclass
+class FlowCoverage:
+    """What the sender did (for the test's figures)."""
+
+    flow_sent: int = 0
+    range_sent: int = 0
+    integration_time_sum_s: float = 0.0
+    spacing_sum_s: float = 0.0
+
+
+class TruthFlowSender:
+    """OPTICAL_FLOW_RAD + DISTANCE_SENSOR from SIH truth, sent to the stack's ``--flow`` port.
+
+    A thread wakes at ``rate_hz`` (wall clock) and, as a PX4FLOW does, sends the flow integrated
+    since its previous message: ``integration_time_us`` is the time since that message (a real
+    PX4FLOW integrates every frame between two messages, ``flow.c``/``main.c``), the integrated
+    angles are the truth's rotation and the body-frame ground displacement over that interval,
+    ``integrated_x = gyro_x - dy_body / d``, ``integrated_y = gyro_y + dx_body / d`` with ``d`` the
+    distance along the camera axis (the sign conventions of ``sim_backend/sensors.py``). Truth is
+    taken ``delay_s`` behind the wall clock, interpolated between SIH samples, so every interval
+    lies between two known samples; the sample times are that delayed time. Noise as the
+    in-process simulator's defaults (flow rate noise 0.06 rad/s x (1 + 0.3 d) per sample, sonar
+    6 mm), seeded; sonar 10 Hz reading 0.25 m below its 0.3 m minimum as the simulator's does.
+
+    The sonar reading reaches the stack as the float ``distance`` of OPTICAL_FLOW_RAD (with
+    ``time_delta_distance_us``), as the PX4FLOW firmware also sends it. ``distance_sensor=True``
+    adds DISTANCE_SENSOR, whose whole centimetres then win: in a steady hover a 6 mm-noise sonar
+    repeats one centimetre value four times within seconds, which the runtime's stuck-sonar rule
+    (four identical readings) takes for a stuck sensor (seen on the SITL, Case IV at 6.6 s).
+
+    ``coverage`` < 1 makes a faulty source whose integration time and angles cover only that
+    fraction of the interval (the hypothesis of issue 15 item 7), for the estimator's test.
+    """
+
+    def __init__(self, truth: SihTruth, port: int, *, rate_hz: float = 100.0, delay_s: float = 0.02,
+                 coverage: float = 1.0, seed: int = 0, noise: bool = True,
+                 distance_sensor: bool = False) -> None:
+        import random
+
+        self.truth = truth
+        self.rate_hz = rate_hz
+        self.delay_s = delay_s
+        self.coverage = coverage
+        self.noise = noise
+        self.distance_sensor = distance_sensor
+        self.rng = random.Random(seed)
+        self.stats = FlowCoverage()
+        self.port = port
+        self.conn = open_mavlink(f"udpout:127.0.0.1:{port}", source_system=81, source_component=50)
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, name="truth-flow", daemon=True)
+        self._t.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._t.join(2.0)
+        self.conn.close()
+
+    def _state(self, t: float) -> tuple[float, float, float, tuple[float, float, float, float]] | None:
+        s = self.truth.samples
+        if len(s) < 2 or t > s[-1].mono_s or t < s[0].mono_s:
+            return None
+        lo, hi = 0, len(s) - 1
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if s[mid].mono_s <= t:
+                lo = mid
+            else:
+                hi = mid
+        a, b = s[lo], s[hi]
+        span = b.mono_s - a.mono_s
+        f = 0.0 if span <= 0.0 else min(max((t - a.mono_s) / span, 0.0), 1.0)
+        return (a.n_m + (b.n_m - a.n_m) * f, a.e_m + (b.e_m - a.e_m) * f, a.d_m + (b.d_m - a.d_m) * f,
+                _qlerp(a.q, b.q, f))
+
+    def _run(self) -> None:
+        period = 1.0 / self.rate_hz
+        prev: tuple[float, tuple[float, float, float, tuple[float, float, float, float]]] | None = None
+        ground_d: float | None = None
+        sonar_m = -1.0
+        next_sonar = 0.0
+        next_hb = 0.0
+        t_next = time.monotonic()
+        mav = self.conn.mav
+        while not self._stop.is_set():
+            t_next += period
+            pause = t_next - time.monotonic()
+            if pause > 0.0:
+                time.sleep(pause)
+            else:
+                t_next = time.monotonic()
+            now = time.monotonic()
+            if now >= next_hb:
+                next_hb = now + 1.0
+                mav.heartbeat_send(0, 8, 0, 0, 4)  # MAV_TYPE_GENERIC, MAV_AUTOPILOT_INVALID
+            t = now - self.delay_s
+            st = self._state(t)
+            if st is None:
+                continue
+            n, e, d, q = st
+            if ground_d is None:
+                ground_d = self.truth.samples[0].d_m
+            r33 = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])
+            h = max(ground_d - d, 0.0)
+            dist = h / r33 if r33 > 0.2 else 10.0
+            if t >= next_sonar:
+                next_sonar = t + 0.1
+                reading = dist + (self.rng.gauss(0.0, 0.006) if self.noise else 0.0)
+                sonar_m = reading if reading >= 0.3 else 0.25
+                if self.distance_sensor:
+                    mav.distance_sensor_send(int(t * 1000) & 0xFFFFFFFF, 30, 500, int(round(sonar_m * 100)),
+                                             1, 0, 25, 255)  # ultrasound, downward (PITCH_270)
+                self.stats.range_sent += 1
+            if prev is None:
+                prev = (t, (n, e, d, q))
+                continue
+            t0, (n0, e0, d0, q0) = prev
+            prev = (t, (n, e, d, q))
+            spacing = t - t0
+            q_mid = _qlerp(q0, q, 0.5)
+            dxb, dyb, _ = _ned_to_body(q_mid, (n - n0, e - e0, d - d0))
+            gx, gy, gz = _rotvec(_qmul((q0[0], -q0[1], -q0[2], -q0[3]), q))
+            dd = max(dist, 0.05)
+            ix, iy = gx - dyb / dd, gy + dxb / dd
+            if self.noise:
+                sig = 0.06 * (1.0 + 0.3 * dd) * spacing
+                ix += self.rng.gauss(0.0, sig)
+                iy += self.rng.gauss(0.0, sig)
+            c = self.coverage
+            mav.optical_flow_rad_send(
+                int(t * 1e6), 0, int(round(spacing * c * 1e6)), ix * c, iy * c, gx * c, gy * c, gz * c,
+                2500, 255, int((t - (next_sonar - 0.1)) * 1e6), sonar_m,
+            )
+            self.stats.flow_sent += 1
+            self.stats.integration_time_sum_s += spacing * c
+            self.stats.spacing_sum_s += spacing
