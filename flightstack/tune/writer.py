@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import pprint
+import json
 from pathlib import Path
 from typing import Any
 
@@ -22,12 +22,20 @@ from typing import Any
 
 def render(sets: dict[str, dict[str, Any]]) -> str:
     """The module text for ``sets`` (name -> {values, provenance})."""
-    return (
-        _HEADER
-        + "TUNED_SETS: dict[str, dict[str, Any]] = "
-        + pprint.pformat(sets, width=100, sort_dicts=True)
-        + "\n"
-    )
+    return _HEADER + "TUNED_SETS: dict[str, dict[str, Any]] = " + _literal(sets, 0) + "\n"
+
+
+def _literal(v: Any, depth: int) -> str:
+    """``repr`` of plain data, dicts one key a line (sorted), as a formatter would lay it out."""
+    if isinstance(v, dict):
+        if not v:
+            return "{}"
+        pad = "    " * (depth + 1)
+        items = "".join(f"{pad}{_literal(k, depth)}: {_literal(v[k], depth + 1)},\n" for k in sorted(v))
+        return "{\n" + items + "    " * depth + "}"
+    if isinstance(v, str):
+        return json.dumps(v)  # double quotes, as the formatter writes them
+    return repr(v)
 
 
 def write_set(
