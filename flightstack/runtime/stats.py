@@ -72,7 +72,7 @@ class LoopStats:
         return list(self._ring[:n])
 
     def summary(self) -> dict[str, float]:
-        errs = sorted(abs(e) for e in self.period_errors_s())
+        errs = sorted(map(abs, self.period_errors_s()))
 
         def pct(p: float) -> float:
             if not errs:
