@@ -99,6 +99,9 @@ HOVER_LEARN_AFTER_S = 0.3
 #: one sonar reading held exactly this long in the air marks the sonar stuck [s] (5 periods of
 #: a 10 Hz sonar)
 SONAR_STUCK_S = 0.5
+#: ... while the tracked vertical motion since the reading last changed exceeds this [m] (several
+#: 1 cm quantisation steps)
+SONAR_STUCK_MOVE_M = 0.08
 #: identical consecutive IMU samples that mark the IMU as frozen
 IMU_FROZEN_REPEATS = 5
 #: the blind descent integrates only IMU samples at most this old [s]
@@ -239,6 +242,8 @@ class Flight:
         self._rng_t = -math.inf
         self._rng_d = math.nan
         self._rng_same_since = -math.inf
+        self._rng_moved_m = 0.0
+        self._land_t = math.nan
         self._sonar_stuck = False
         self._tau_injected = (0.0, 0.0, 0.0)
         self._imu_changed_s = -math.inf
@@ -838,22 +843,34 @@ class Flight:
             if fresh and rng.distance_m > rng.min_distance_m + self.land.p.sonar_rise_m:
                 self._sonar_rose = True
             if rng.timestamp_s > self._rng_t:
-                # a sonar in the air holding one reading exactly for SONAR_STUCK_S is stuck (real
-                # readings jitter; a PX4FLOW repeats its last sonar reading in every flow message
-                # between sonar updates, so this is a time, not a count of samples)
+                # a sonar is stuck when it holds one reading while the vehicle moves: the
+                # accelerometer-tracked vertical speed (the blind descent's filter) integrated
+                # since the reading last changed exceeds SONAR_STUCK_MOVE_M, for at least
+                # SONAR_STUCK_S. A steady hover with a quantised sonar holds its reading too,
+                # and a PX4FLOW repeats the last reading in every flow message: neither moves.
                 self._rng_t = rng.timestamp_s
                 if rng.distance_m != self._rng_d:
                     self._rng_d = rng.distance_m
                     self._rng_same_since = rng.timestamp_s
+                    self._rng_moved_m = 0.0
                 held = rng.timestamp_s - self._rng_same_since
                 stuck = (
                     held >= SONAR_STUCK_S
+                    and abs(self._rng_moved_m) > SONAR_STUCK_MOVE_M
                     and rng.distance_m > rng.min_distance_m + 0.05
                     and self.land.state is not LandState.LANDED
                 )
                 if stuck and not self._sonar_stuck:
-                    self.event(mt, "sonar_stuck", f"one reading of {rng.distance_m:.3f} m for {held:.2f} s")
+                    self.event(
+                        mt,
+                        "sonar_stuck",
+                        f"one reading of {rng.distance_m:.3f} m for {held:.2f} s while the vehicle "
+                        f"moved {self._rng_moved_m:+.2f} m",
+                    )
                 self._sonar_stuck = stuck
+        dt_land = min(max(now - self._land_t, 0.0), 0.05) if math.isfinite(self._land_t) else 0.0
+        self._land_t = now
+        self._rng_moved_m += self.blind.vz_m_s * dt_land
         trusted = est.healthy and not getattr(est, "integrity", "") and not self.blind.active
         commanding = self._autonomous and self._mode not in ("disarmed", "manual", "armed")
         thrust = self._thrust_n if commanding and self._thrust_n > 0.0 else math.nan
