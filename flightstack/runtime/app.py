@@ -55,7 +55,7 @@ from flightstack.core.types import (
     ThrustTorqueCommand,
 )
 from flightstack.log.columns import EXTRA_COLUMNS, REQUIRED_COLUMNS, TRUTH_COLUMNS
-from flightstack.runtime.attitude_thread import RealtimeLoopThread
+from flightstack.runtime.attitude_thread import RealtimeLoopThread, take_realtime_events
 from flightstack.runtime.operator import key_reader
 from flightstack.runtime.stats import LoopStats
 from flightstack.safety.land_detector import HoverThrustEstimator, LandDetector, LandState
@@ -1211,6 +1211,9 @@ class Flight:
             if tick_hook is not None:
                 tick_hook(mt)  # tests: inject a failure inside a loop task
             est = c.estimator.estimate(now)
+            if self._att_thread is not None:
+                for kind, detail in take_realtime_events():  # SCHED_FIFO / mlock granted or refused
+                    self.event(mt, kind, detail)
             if take_events is not None:
                 for row in take_events():
                     # (t_s, name, detail) or (name, detail): logged at this tick's mission time
