@@ -125,6 +125,24 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="safety pilot's RC: required to arm (default, or the mission's rc:) or optional (bench, SITL)",
     )
+    r.add_argument(
+        "--estimator",
+        choices=("paper", "fused"),
+        default=None,
+        help="position estimator, overriding the mission's estimator.mode",
+    )
+    r.add_argument(
+        "--position-law",
+        choices=("ude", "pid"),
+        default=None,
+        help="position control law, overriding the mission's controller.position",
+    )
+    r.add_argument(
+        "--attitude-law",
+        choices=("ude", "pid"),
+        default=None,
+        help="attitude control law, overriding the mission's controller.attitude",
+    )
 
     c = sub.add_parser("check", help="validate mission files without flying")
     c.add_argument("missions", nargs="+")

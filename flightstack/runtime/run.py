@@ -33,6 +33,28 @@ def default_log_path(mission_name: str, root: str | Path = "runs") -> Path:
     return flight_log_path(create_flight_dir(root, mission_name))
 
 
+def _law_overrides(spec: Any, args: argparse.Namespace) -> Any:
+    """``run --estimator/--position-law/--attitude-law`` replace the mission's choices."""
+    import dataclasses
+
+    est = getattr(args, "estimator", None)
+    pos = getattr(args, "position_law", None)
+    att = getattr(args, "attitude_law", None)
+    if est is not None:
+        spec = dataclasses.replace(spec, estimator=dataclasses.replace(spec.estimator, mode=est))
+    if pos is not None or att is not None:
+        c = spec.controller
+        spec = dataclasses.replace(
+            spec,
+            controller=dataclasses.replace(
+                c,
+                position=pos if pos is not None else c.position,
+                attitude=att if att is not None else c.attitude,
+            ),
+        )
+    return spec
+
+
 def run_main(args: argparse.Namespace) -> int:
     from flightstack.mission.schema import load_mission
 
@@ -48,6 +70,7 @@ def run_main(args: argparse.Namespace) -> int:
         import dataclasses
 
         spec = dataclasses.replace(spec, rc=args.rc)
+    spec = _law_overrides(spec, args)
     seed = args.seed if args.seed is not None else (getattr(spec, "seed", None) or 0)
     if getattr(args, "rt_priority", None) is not None or getattr(args, "lock_memory", False):
         from flightstack.runtime.attitude_thread import configure_realtime, lock_memory_now
