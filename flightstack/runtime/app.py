@@ -528,7 +528,12 @@ class Flight:
             0.0, c.supervisor_update(self._supervisor_inputs(now, c.estimator.estimate(now)))
         )
         self._apply_decision(0.0, c.supervisor_handle(0.0, "TAKEOFF_START"))
-        self._dist_state = {d.name: False for d in self.dist.items}
+        # every injected disturbance logs its edges: torque/angle points and force points alike
+        self._dist_items = tuple(self.dist.items) + tuple(c.force_disturbances.items)
+        self._dist_state = {d.name: False for d in self._dist_items}
+        pc = getattr(getattr(c.spec, "sim", None), "payload_change", None)
+        self._payload_at_s = float(pc.t_s) if pc is not None else math.inf
+        self._payload_kg = float(pc.mass_kg) if pc is not None else 0.0
         self._engage(c.estimator.estimate(now))
         self.land.reset_landed(now)
         self._takeoff_t_s = 0.0
@@ -1432,7 +1437,11 @@ class Flight:
         return self._mode not in ("manual", "emergency", "disarmed")
 
     def _disturbance_events(self, mt: float) -> None:
-        for d in self.dist.items:
+        if mt >= self._payload_at_s:
+            self._payload_at_s = math.inf
+            verb = "added" if self._payload_kg > 0 else "dropped"
+            self.event(mt, "payload", f"{abs(self._payload_kg):g} kg {verb}")
+        for d in self._dist_items:
             on = d.active(mt)
             if on != self._dist_state[d.name]:
                 self._dist_state[d.name] = on
