@@ -534,6 +534,13 @@ class Flight:
         pc = getattr(getattr(c.spec, "sim", None), "payload_change", None)
         self._payload_at_s = float(pc.t_s) if pc is not None else math.inf
         self._payload_kg = float(pc.mass_kg) if pc is not None else 0.0
+        # injected faults (simulator backends) log their edges too: (time, event, name)
+        edges = []
+        for f in getattr(c.spec, "faults", ()):
+            edges.append((float(f.start_s), "fault_on", f.name))
+            if math.isfinite(f.end_s):
+                edges.append((float(f.end_s), "fault_off", f.name))
+        self._fault_edges = sorted(edges)
         self._engage(c.estimator.estimate(now))
         self.land.reset_landed(now)
         self._takeoff_t_s = 0.0
@@ -1437,6 +1444,9 @@ class Flight:
         return self._mode not in ("manual", "emergency", "disarmed")
 
     def _disturbance_events(self, mt: float) -> None:
+        while self._fault_edges and self._fault_edges[0][0] <= mt:
+            _, kind, name = self._fault_edges.pop(0)
+            self.event(mt, kind, name)
         if mt >= self._payload_at_s:
             self._payload_at_s = math.inf
             verb = "added" if self._payload_kg > 0 else "dropped"
