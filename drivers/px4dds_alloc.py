@@ -202,26 +202,38 @@ class TorqueMap:
         a4 = a[np.ix_(self._idx, self._idx)]
         self.gain = a4  # [roll, pitch, yaw N m; Fz N] per [tau_n x3, thrust_z]
         self._inv = np.linalg.inv(a4)
+        self._inv_l = [[float(v) for v in row] for row in self._inv]
+        self._mix4_l = [[float(v) for v in row] for row in self.mix[:, self._idx]]
 
     def hover_norm(self, mass_kg: float) -> float:
         """Normalised collective thrust that carries ``mass_kg`` in level flight."""
         return mass_kg * G_M_S2 / (self.n * self.rotor_thrust_max_n)
 
     def to_normalized(self, thrust_n: float, tau_nm: tuple[float, float, float]) -> Normalized:
-        w = np.array([tau_nm[0], tau_nm[1], tau_nm[2], -thrust_n])
-        c4 = self._inv @ w
-        c = np.zeros(6)
-        c[self._idx] = c4
-        u = self.mix @ c
-        sat = bool(np.any(u < -1e-9) or np.any(u > 1.0 + 1e-9))
+        # plain Python on precomputed lists: numpy's per-call overhead was ~150 us here, this is
+        # called at the attitude loop's rate
+        w = (tau_nm[0], tau_nm[1], tau_nm[2], -thrust_n)
+        c4 = [r[0] * w[0] + r[1] * w[1] + r[2] * w[2] + r[3] * w[3] for r in self._inv_l]
+        sat = False
+        for r in self._mix4_l:
+            u = r[0] * c4[0] + r[1] * c4[1] + r[2] * c4[2] + r[3] * c4[3]
+            if u < -1e-9 or u > 1.0 + 1e-9:
+                sat = True
+                break
         if sat:
-            ach = self._phys @ np.clip(u, 0.0, 1.0)
+            c = np.zeros(6)
+            c[self._idx] = c4
+            ach = self._phys @ np.clip(self.mix @ c, 0.0, 1.0)
             achieved = (float(ach[0]), float(ach[1]), float(ach[2]))
         else:
             achieved = (float(tau_nm[0]), float(tau_nm[1]), float(tau_nm[2]))
+
+        def clip(v: float, lo: float, hi: float) -> float:
+            return lo if v < lo else hi if v > hi else v
+
         return Normalized(
-            thrust_z=float(np.clip(c4[3], -1.0, 0.0)),
-            torque=(float(np.clip(c4[0], -1, 1)), float(np.clip(c4[1], -1, 1)), float(np.clip(c4[2], -1, 1))),
+            thrust_z=clip(c4[3], -1.0, 0.0),
+            torque=(clip(c4[0], -1.0, 1.0), clip(c4[1], -1.0, 1.0), clip(c4[2], -1.0, 1.0)),
             saturated=sat,
             achieved_nm=achieved,
         )

@@ -65,6 +65,8 @@ log = logging.getLogger(__name__)
 
 G_M_S2 = 9.80665
 PRESTREAM_RATE_HZ = 50.0
+#: offboard_control_mode goes out with a setpoint at most this often (PX4 needs > 2 Hz)
+OCM_PERIOD_S = 0.01
 STATUS_PERIOD_S = 0.1
 WATCHDOG_PERIOD_S = 0.01
 ACC_MAX_AGE_S = 0.1
@@ -266,6 +268,7 @@ class Px4DdsBackend:
         self._engaged = False  # the stack flies: only its setpoints go out, the watchdog watches
         self._idle_stream = False  # the backend streams idle until the stack's first setpoint
         self._last_sp_s = math.nan
+        self._ocm_s = -math.inf
         self._was_offboard = False
         self._pilot_override = False
         self._closed = False
@@ -569,14 +572,20 @@ class Px4DdsBackend:
         return RESULT_NAMES.get(a[0], str(a[0]))
 
     def _write_setpoint(self, thrust_z: float, torque: tuple[float, float, float]) -> None:
+        """offboard_control_mode (at most every ``OCM_PERIOD_S``: each DDS write costs ~50 us of
+        Python), then thrust, then torque, all from the caller's thread: the attitude loop's."""
         zero = 0
-        self._dds.write_many(
-            (
-                ("offboard_control_mode", _M.OffboardControlMode(timestamp=zero, thrust_and_torque=True)),
-                ("vehicle_thrust_setpoint", _M.VehicleThrustSetpoint(zero, zero, [0.0, 0.0, thrust_z])),
-                ("vehicle_torque_setpoint", _M.VehicleTorqueSetpoint(zero, zero, list(torque))),
-            )
+        now = time.monotonic()
+        sp = (
+            ("vehicle_thrust_setpoint", _M.VehicleThrustSetpoint(zero, zero, [0.0, 0.0, thrust_z])),
+            ("vehicle_torque_setpoint", _M.VehicleTorqueSetpoint(zero, zero, list(torque))),
         )
+        if now - self._ocm_s >= OCM_PERIOD_S:
+            self._ocm_s = now
+            ocm = _M.OffboardControlMode(timestamp=zero, thrust_and_torque=True)
+            self._dds.write_many((("offboard_control_mode", ocm), *sp))
+        else:
+            self._dds.write_many(sp)
 
     def _idle_loop(self) -> None:
         period = 1.0 / PRESTREAM_RATE_HZ

@@ -116,7 +116,9 @@ class DdsLink:
         try:
             while not self._stop.is_set():
                 self._ws.wait(wait)
-                for name, _ in self._conds:
+                for name, cond in self._conds:
+                    if not cond.triggered:  # only the readers with news (a take costs ~10 us)
+                        continue
                     samples = self.readers[name].take(N=8)
                     if not samples:
                         continue

@@ -96,9 +96,12 @@ async def test_arm_streams_thrust_and_torque_and_the_watchdog_stops_a_stalled_lo
         want = b.map.to_normalized(6.62, (0.02, -0.01, 0.005))  # type: ignore[union-attr]
         assert thr[-1].xyz[2] == pytest.approx(want.thrust_z, abs=1e-6) and -0.4 < thr[-1].xyz[2] < -0.2
         assert list(tor[-1].xyz) == pytest.approx(list(want.torque), abs=1e-6)
-        # the stack's setpoints carry their own offboard_control_mode: one per setpoint
+        # the stack's setpoints carry their own offboard_control_mode (at most every 10 ms)
         t_last = max(t for t, n, _ in fake.setpoints if n == "vehicle_torque_setpoint")
         assert fake.last_ocm_s == pytest.approx(t_last, abs=0.02)
+        n_ocm = sum(1 for t, n, _ in fake.setpoints if n == "offboard_control_mode" and t > first_mode + 0.1)
+        n_tor = sum(1 for t, n, _ in fake.setpoints if n == "vehicle_torque_setpoint" and t > first_mode + 0.1)
+        assert 0.2 * n_tor < n_ocm < 0.8 * n_tor
         # the loop stalls: the watchdog leaves offboard (ALTCTL refused without RC -> LAND)
         t_stall = time.monotonic()
         while fake.nav == m.NAVIGATION_STATE_OFFBOARD and time.monotonic() - t_stall < 2.0:
