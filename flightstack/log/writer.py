@@ -149,6 +149,7 @@ def _quote(text: str) -> str:
 
 
 _float_repr = float.__repr__
+_NUMBER = (float, int)  # isinstance check per row (a tuple, not a union built on every call)
 
 
 def _cell(v: object) -> str:
@@ -524,7 +525,7 @@ class FlightLog:
         )
         self._rows += 1
         t = values[0]
-        if isinstance(t, float | int):
+        if isinstance(t, _NUMBER):
             t_s = float(t)
             if self._first_t_s is None:
                 self._first_t_s = t_s
