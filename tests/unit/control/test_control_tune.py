@@ -100,6 +100,12 @@ def test_eq42_first_order_filter_matches_the_pid_form() -> None:
     assert nc == pytest.approx(0.5 * np.abs(c_ref), rel=1e-9)
     # integral action: |E/D| falls as T w/(lambda k) towards w = 0 (no steady error)
     assert ed[0] == pytest.approx(t * 0.01 / (lam * k), rel=1e-3)
+    # on a plant whose input gain is the channel's b, the general form is eq 42 itself
+    ed_plant, _ = freq.responses(u, w, b_plant=0.5)
+    assert ed_plant == pytest.approx(ed, rel=1e-9)
+    # a b far below the plant's (the paper's x, y) leaves a much softer loop on the real plant
+    ed_soft, _ = freq.responses(u, w, b_plant=0.5 * 58.0)
+    assert ed_soft[1] > 10.0 * ed[1]
 
 
 def test_eq42_plot_is_written(tmp_path: Path) -> None:
