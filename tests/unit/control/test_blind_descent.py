@@ -26,6 +26,8 @@ def _fly(h0: float, *, hover_error: float = 1.0, sonar: bool = True, stuck_at: f
     min_thrust = 1e9
     on_ground_t = None
     last_d = None
+    f_up = G_M_S2
+    thrust = HOVER_N
     while t < t_max:
         t += DT
         d = h if h > 0.3 else 0.25  # below its minimum the sonar reads 0.25 m
