@@ -30,6 +30,7 @@ from drivers.px4_watchdog import open_mavlink
 
 SITL_ENV = "PX4_SITL_DIR"
 READY_TEXT = "Ready for takeoff"
+STARTED_TEXT = "Startup script returned successfully"
 EARTH_R_M = 6_378_137.0
 
 
@@ -124,7 +125,13 @@ class Px4Sitl:
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
                 raise RuntimeError(f"PX4 exited with {self.proc.returncode}: {self.output()[-2000:]}")
-            if READY_TEXT in self.output():
+            out = self.output()
+            if READY_TEXT in out:
+                break
+            # without GNSS (EKF2_GPS_CTRL 0) PX4 never reports ready for take-off in its boot mode
+            # (HOLD needs a position); OFFBOARD needs none: ready once started and settled
+            if not self.params.get("EKF2_GPS_CTRL", 7) and STARTED_TEXT in out:
+                time.sleep(8.0)
                 break
             time.sleep(0.2)
         else:

@@ -146,14 +146,16 @@ def test_mission_on_sitl(px4: Any, tmp_path: Path, mission: str, window: tuple[f
             assert got[k] <= 1.5 * ref[k], (k, got, ref)
 
 
-#: SIGKILL cases: (id, position source, extra parameters on top of DOC_PARAMS). "nopos": EKF2
-#: without GNSS (EKF2_GPS_CTRL 0), the paper's setup where PX4 has no position of its own.
+#: SIGKILL cases: (id, position source, extra parameters on top of DOC_PARAMS). SIH's EKF2 always
+#: has GNSS here: without it (EKF2_GPS_CTRL 0) PX4 v1.15 fails "Preflight Fail: Yaw estimate
+#: error" and sends no ATTITUDE, so the stack cannot arm (measured), and PX4's own choice with no
+#: position could not be flown on SIH.
 KILL_CASES = [
-    ("doc_flow_nopos", "flow", {"EKF2_GPS_CTRL": 0}),
+    ("doc_flow", "flow", {}),
     ("doc_vehicle", "vehicle", {}),
-    ("hold_flow_nopos", "flow", {"EKF2_GPS_CTRL": 0, "COM_OBL_RC_ACT": 5}),
-    ("stock_flow_nopos", "flow", {"EKF2_GPS_CTRL": 0, "COM_OBL_RC_ACT": 0, "COM_OF_LOSS_T": 1.0}),
-    ("altitude_flow_nopos", "flow", {"EKF2_GPS_CTRL": 0, "COM_OBL_RC_ACT": 1}),
+    ("hold_flow", "flow", {"COM_OBL_RC_ACT": 5}),
+    ("stock_flow", "flow", {"COM_OBL_RC_ACT": 0, "COM_OF_LOSS_T": 1.0}),
+    ("altitude_flow", "flow", {"COM_OBL_RC_ACT": 1}),
 ]
 
 
