@@ -50,7 +50,17 @@ class CostFlight:
 
 
 def _controller_yaml(values: dict[str, Any], position_law: str) -> str:
-    ov = ", ".join(f"{k}: {float(v)!r}" for k, v in sorted(values.items()) if "." in k)
+    entries = {k: float(v) for k, v in values.items() if "." in k}
+    if position_law == "pid":
+        # the tracking PID of each UDE channel, as the named set carries it
+        from flightstack.control.params import params_from_values
+
+        p = params_from_values(values)
+        for a in ("x", "y", "z"):
+            pid = p.axis(a).pid
+            entries.update({f"{a}.kp": pid.kp, f"{a}.ki": pid.ki, f"{a}.kd": pid.kd,
+                            f"{a}.ref_rate_weight": pid.ref_rate_weight})  # fmt: skip
+    ov = ", ".join(f"{k}: {v!r}" for k, v in sorted(entries.items()))
     ff = values.get("feedforward", "full")
     return (
         f"controller: {{position: {position_law}, attitude: ude, params: paper, feedforward: {ff},"

@@ -35,10 +35,24 @@ def test_payload_drop_climbs_less_than_15_cm() -> None:
     assert r["drop_peak_m"] < 0.15, r
 
 
-def test_paper_set_misses_both_targets() -> None:
-    """The same flights with the paper set (physical feed-forward): what the tuning fixed."""
+def test_tracking_pid_tracks_the_fast_eight_like_the_ude() -> None:
+    f = next(f for f in flights.cost_flights(_values(), position_law="pid") if f.name == "eight_1.8m_s")
+    r = flights.fly(f, seed=3)
+    assert not r["failed"], r
+    assert max(r["rmse_m"].values()) < 0.05, r["rmse_m"]
+
+
+@pytest.mark.long
+def test_paper_set_and_paper_pid_miss_the_targets() -> None:
+    """The same flights with the paper set (physical feed-forward) and the paper's PID: what the
+    tuning and the tracking PID fixed."""
     paper = {"feedforward": "physical"}
     eight = flights.fly(next(f for f in flights.cost_flights(paper) if f.name == "eight_1.8m_s"), seed=3)
     drop = flights.fly(next(f for f in flights.cost_flights(paper) if f.name == "payload_drop"), seed=3)
     assert max(eight["rmse_m"].values()) > 0.08
     assert drop["drop_peak_m"] > 0.25
+    # the paper set's PID entries (derivative on measurement, no reference velocity): it lags
+    pid = next(f for f in flights.cost_flights(paper, position_law="ude") if f.name == "eight_1.8m_s")
+    pid = flights.CostFlight(pid.name, pid.yaml.replace("position: ude", "position: pid"), pid.kind, 60.0)
+    lag = flights.fly(pid, seed=3)
+    assert max(lag["rmse_m"].values()) > 0.3

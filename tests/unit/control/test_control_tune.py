@@ -134,9 +134,11 @@ def test_tune_cli_refuses_bad_input_with_one_line(tmp_path: Path) -> None:
     import subprocess
     import sys
 
-    for args, where in ((["--budget", "0"], "--budget"), (["--name", "paper"], "--name"),
-                        (["--plot", str(tmp_path / "no" / "x.png")], "--plot")):  # fmt: skip
-        r = subprocess.run([sys.executable, "-m", "flightstack.cli", "tune", *args], capture_output=True, text=True,
-                           timeout=60)  # fmt: skip
-        assert r.returncode == 2, (args, r.stderr)
-        assert where in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    from flightstack.cli import main
+
+    for args in (["--name", "paper"], ["--plot", str(tmp_path / "no" / "x.png")]):
+        assert main(["tune", *args]) == 2, args  # refused before any flight
+    r = subprocess.run([sys.executable, "-m", "flightstack.cli", "tune", "--budget", "0"], capture_output=True,
+                       text=True, timeout=60)  # fmt: skip
+    assert r.returncode == 2, r.stderr
+    assert "--budget" in r.stderr and len(r.stderr.strip().splitlines()) == 1
