@@ -109,8 +109,10 @@ def test_eq42_first_order_filter_matches_the_pid_form() -> None:
 
 
 def test_eq42_plot_is_written(tmp_path: Path) -> None:
-    out = freq.plot({"paper": get_params("paper"), "start": params_from_values(space.values_of(space.start_vector()))},
-                    str(tmp_path / "eq42.png"))
+    out = freq.plot(
+        {"paper": get_params("paper"), "start": params_from_values(space.values_of(space.start_vector()))},
+        str(tmp_path / "eq42.png"),
+    )
     assert Path(out).stat().st_size > 10_000
 
 
@@ -123,7 +125,9 @@ def test_cost_terms_combine_and_failures_dominate() -> None:
     ]
     c = flights.combine(ok)
     assert c["terms"]["spread_rmse_m"] == 0.06 and c["terms"]["saturated_frac"] == 0.01
-    expect = 0.04 / 0.05 + 0.1 / 0.15 + 0.06 / 0.10 + flights.NOISE_WEIGHT * 1.0 + flights.SATURATION_WEIGHT * 0.01
+    expect = (
+        0.04 / 0.05 + 0.1 / 0.15 + 0.06 / 0.10 + flights.NOISE_WEIGHT * 1.0 + flights.SATURATION_WEIGHT * 0.01
+    )
     assert c["cost"] == pytest.approx(expect)
     bad = [dict(r) for r in ok]
     bad[0]["failed"] = True
