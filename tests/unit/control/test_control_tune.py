@@ -146,3 +146,20 @@ def test_tune_cli_refuses_bad_input_with_one_line(tmp_path: Path) -> None:
                        text=True, timeout=60)  # fmt: skip
     assert r.returncode == 2, r.stderr
     assert "--budget" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_a_mission_naming_the_tuned_set_flies_its_feedforward_unless_it_names_one(tmp_path: Path) -> None:
+    from flightstack.mission.schema import load_mission
+    from flightstack.runtime.backends import parse_backend_uri
+    from flightstack.runtime.build import Components
+
+    got = {}
+    for key, ctrl in (("set's own", "{params: tuned_hummingbird}"),
+                      ("named", "{params: tuned_hummingbird, feedforward: paper}"),
+                      ("paper", "{params: paper}")):  # fmt: skip
+        path = tmp_path / "m.yaml"
+        path.write_text(
+            f"name: m\ncontroller: {ctrl}\nsegments:\n  - takeoff: {{altitude_m: 0.7}}\n  - land: {{}}\n"
+        )
+        got[key] = Components(load_mission(path), parse_backend_uri("sim")).params.feedforward
+    assert got == {"set's own": "full", "named": "paper", "paper": "paper"}
