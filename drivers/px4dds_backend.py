@@ -565,6 +565,11 @@ class Px4DdsBackend:
             await asyncio.sleep(0.005)
         return True
 
+    def _refused(self, command: int, since: float) -> bool:
+        """PX4 answered ``command`` (sent at ``since``) with anything but ACCEPTED/IN_PROGRESS."""
+        a = self._acks.get(command)
+        return a is not None and a[1] >= since and a[0] not in (0, 5)
+
     def _ack(self, command: int, since: float) -> str:
         a = self._acks.get(command)
         if a is None or a[1] < since:
@@ -759,13 +764,16 @@ class Px4DdsBackend:
                     self._detail = f"watchdog: no setpoint for {(now - self._last_sp_s) * 1e3:.0f} ms"
                     self._event("px4dds_watchdog_trip", self._detail)
                     for mode in self.fallback_chain:
+                        t0 = self.clock()
                         self._set_mode_cmd(mode)
                         t_end = time.monotonic() + 0.3
                         while time.monotonic() < t_end and not self._stop.is_set():
                             s = self._status
                             if s is not None and int(s.nav_state) in NAV_STATES[mode]:
                                 break
-                            time.sleep(0.01)
+                            if self._refused(m.VEHICLE_CMD_DO_SET_MODE, t0):
+                                break  # refused at once (ALTCTL without RC): the next mode now
+                            time.sleep(0.005)
                         s = self._status
                         if s is not None and int(s.nav_state) != m.NAVIGATION_STATE_OFFBOARD:
                             self._event("px4dds_watchdog_mode", NAV_NAMES.get(int(s.nav_state), "?"))
@@ -792,7 +800,15 @@ class Px4DdsBackend:
             t0 = self.clock()
             self._set_mode_cmd(mode)
             states = NAV_STATES[mode]
-            if await self._await(lambda states=states: self._nav() in states, self.confirm_timeout_s / 2):
+            if (
+                await self._await(
+                    lambda states=states, t0=t0: (
+                        self._nav() in states or self._refused(m.VEHICLE_CMD_DO_SET_MODE, t0)
+                    ),
+                    self.confirm_timeout_s / 2,
+                )
+                and self._nav() in states
+            ):
                 self._event("px4dds_released", f"vehicle now {self._mode_name()}")
                 return
             self._event("px4dds_release_refused", f"{mode.name}: {self._ack(m.VEHICLE_CMD_DO_SET_MODE, t0)}")

@@ -108,7 +108,7 @@ async def test_arm_streams_thrust_and_torque_and_the_watchdog_stops_a_stalled_lo
             await asyncio.sleep(0.005)
         left = time.monotonic() - t_stall
         assert fake.nav == m.NAVIGATION_STATE_AUTO_LAND
-        assert left < 0.3 + 0.35, left  # 0.3 s watchdog + one refused ALTCTL wait
+        assert left < 0.3 + 0.15, left  # 0.3 s watchdog; a refused ALTCTL goes straight on to LAND
         assert b.link_stats()["watchdog_trips"] == 1
         # no setpoint gets out after the trip
         n_before = len(fake.setpoints)
