@@ -128,7 +128,10 @@ def test_mission_on_sitl(px4: Any, tmp_path: Path, mission: str, window: tuple[f
             sender.close()
     events = Path(str(log) + ".events.csv").read_text()
     rows = read_log(log)
-    got = truth_rmse(rows, truth, t0 + 3.0, window)
+    try:
+        got = truth_rmse(rows, truth, t0 + 3.0, window)
+    except (AssertionError, ValueError, IndexError) as exc:  # still record the flight
+        got = {"error": str(exc)}  # type: ignore[dict-item]
     ref = sim_truth_rmse(mission, tmp_path, window)
     meta = json.loads(Path(str(log) + ".meta.json").read_text()) if Path(str(log) + ".meta.json").exists() else {}
     ls = meta.get("link_stats", {}) if isinstance(meta, dict) else {}
@@ -142,6 +145,7 @@ def test_mission_on_sitl(px4: Any, tmp_path: Path, mission: str, window: tuple[f
     assert "takeoff_done" in events and "touchdown" in events
     assert r.returncode == 0, r.stdout + r.stderr[-2000:]
     if source == "flow":
+        assert "error" not in got, got
         for k in ("x", "y", "z"):
             assert got[k] <= 1.5 * ref[k], (k, got, ref)
 
