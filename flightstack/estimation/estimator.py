@@ -510,7 +510,7 @@ class Estimator:
         # good to a few cm; paper's thrust model can be off by the sonar's whole 0.3 m minimum at
         # the first lift-off of a vehicle heavier than nominal, but skipping flow there loses the
         # lift-off's sideways motion altogether, which measured worse on the simulator.
-        h_now = self._height()
+        h_now = -(self._kz[0] if self._fused else self._z)  # self._height()
         in_dz = self._dz_active and h_now < self._dz_top_m
         needed = not self._on_ground and self._height_known and h_now >= p.flow_min_height_m
         if not needed or (in_dz and t - self._t_dz_start <= p.dead_zone_max_s):
@@ -1062,7 +1062,10 @@ class Estimator:
         win.append(q if q < cap else cap)
         if len(win) == win.maxlen:
             mean = (sum(win) - max(win)) / (len(win) - 1)
-            self._peak_at("innovation", mean / p.integrity_nis_max)
+            ratio = mean / p.integrity_nis_max
+            peak = self._peak
+            if ratio > peak["innovation"]:  # self._peak_at("innovation", ratio)
+                peak["innovation"] = ratio
             if mean > p.integrity_nis_max:
                 self._trip(t, "innovation", f"{sensor} mean normalised innovation {mean:.1f} over "
                            f"{len(win)} samples (limit {p.integrity_nis_max:g})")
@@ -1204,7 +1207,10 @@ class Estimator:
         fr[0] += cl * (rx - fr[0])
         fr[1] += cl * (ry - fr[1])
         lim = p.integrity_flow_vel_m_s
-        self._peak_at("flow_vs_imu", _sqrt(fr[0] * fr[0] + fr[1] * fr[1]) / lim)
+        ratio = _sqrt(fr[0] * fr[0] + fr[1] * fr[1]) / lim
+        peak = self._peak
+        if ratio > peak["flow_vs_imu"]:  # self._peak_at("flow_vs_imu", ratio)
+            peak["flow_vs_imu"] = ratio
         if fr[0] * fr[0] + fr[1] * fr[1] > lim * lim:
             self._trip(t, "flow_vs_imu", f"flow velocity ({vm_n:+.2f}, {vm_e:+.2f}) m/s differs by "
                        f"({fr[0]:+.2f}, {fr[1]:+.2f}) m/s from the IMU's (limit {lim:g})")
