@@ -214,17 +214,21 @@ def test_frozen_attitude_loop_in_flight(px4: Any, tmp_path: Path) -> None:
         watch.close()
     evs = [json.loads(x) for x in ev_path.read_text().splitlines()]
     t_freeze = next(t for t, k, _ in evs if k == "freeze")
-    t_trip = next(t for t, k, _ in evs if k == "px4dds_watchdog_trip")
+    # whichever acts first: the runtime's supervisor (attitude loop stalled) releasing control, or
+    # the backend's own watchdog thread
+    t_act, how = next((t, k) for t, k, _ in evs if t > t_freeze and k in ("px4dds_watchdog_trip", "px4dds_released",
+                                                                         "px4dds_release_refused"))
     left = next(c for c in _after(watch.changes, t_freeze) if c[1] != 14)
     zs = [s.d_m for s in _frozen(truth).samples if t_freeze <= s.mono_s <= t_freeze + 3.0]
     z0 = zs[0] if zs else math.nan
-    res = {"test": "frozen_attitude_loop", "exit": r.returncode, "trip_after_freeze_s": t_trip - t_freeze,
-           "px4_left_offboard_after_freeze_s": left[0] - t_freeze, "px4_mode_after": left[1],
+    res = {"test": "frozen_attitude_loop", "exit": r.returncode, "first_action": how,
+           "action_after_freeze_s": t_act - t_freeze, "px4_left_offboard_after_freeze_s": left[0] - t_freeze,
+           "px4_nav_state_after": left[1],
            "z_change_in_3s_m": (max(zs) - z0, min(zs) - z0) if zs else None,
            "status_changes": [(round(c[0] - t_freeze, 3), c[1], c[2]) for c in watch.changes]}
     _record(**res)
-    assert 0.3 <= t_trip - t_freeze <= 0.45, res
-    assert left[0] - t_freeze <= 1.0, res
+    assert t_act - t_freeze <= 0.35, res  # the watchdog's 0.3 s at the latest
+    assert left[0] - t_freeze <= 0.5, res  # out of offboard: PX4 flew the stale torque at most this long
 
 
 def test_killed_stack_in_flight(px4: Any, tmp_path: Path) -> None:
@@ -238,7 +242,8 @@ def test_killed_stack_in_flight(px4: Any, tmp_path: Path) -> None:
         p = subprocess.Popen(
             [FLIGHTSTACK, "run", "missions/paper/case2_hover.yaml", "--backend", sitl.backend_uri(), "--flow",
              f"udpin:127.0.0.1:{sender.port}", "--rc", "optional", "--log", str(log), "--quiet"],
-            cwd=REPO, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+            cwd=REPO, env=ENV, stdout=open(tmp_path / "stack.out", "wb"), stderr=subprocess.STDOUT,  # noqa: SIM115
+            start_new_session=True,
         )
         deadline = time.monotonic() + 90
         while time.monotonic() < deadline and not any(c[1] == 14 and c[2] for c in watch.changes):
@@ -262,5 +267,6 @@ def test_killed_stack_in_flight(px4: Any, tmp_path: Path) -> None:
            "z_at_kill_m": zs[0][1] if zs else None, "z_min_max_after_m": (min(z for _, z in zs), max(z for _, z in zs)),
            "status_changes": [(round(c[0] - t_kill, 3), c[1], c[2]) for c in after]}
     _record(**res)
+    res["stack_out"] = (tmp_path / "stack.out").read_text(errors="replace")[-1500:]
     assert left is not None and left[0] - t_kill <= DOC_PARAMS["COM_OF_LOSS_T"] + 1.0, res
     assert disarmed is not None, res
