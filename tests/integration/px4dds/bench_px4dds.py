@@ -4,8 +4,8 @@ whole cascade, companion estimator on a truth-made PX4FLOW) with ``flightstack r
 setpoint rate, feedback rates, the round trip of tagged torque setpoints (builds that echo
 ``vehicle_torque_setpoint``), companion CPU, attitude-loop lateness, attitude and truth RMSE.
 
-    PX4DDS_SITL_DIR=/work/px4-dds nice -n 10 .venv/bin/python tests/integration/px4dds/bench_px4dds.py \
-        stock=/work/px4-dds/bin/stock/px4 echo=/work/px4-dds/bin/echo/px4 fast=/work/px4-dds/bin/fast/px4
+    PX4DDS_SITL_DIR=DIR nice -n 10 .venv/bin/python tests/integration/px4dds/bench_px4dds.py \
+        stock=DIR/bin/stock/px4 echo=DIR/bin/echo/px4 fast=DIR/bin/fast/px4
 
 A variant ``name=path[@SIH_HZ]`` names a px4 binary of the same tree (see docs/px4-dds.md); rows
 are also appended as JSON to ``PX4DDS_RESULTS`` (default /tmp/px4dds_bench.jsonl).
