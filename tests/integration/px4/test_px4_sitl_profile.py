@@ -110,6 +110,7 @@ def test_sitl_like_vehicle_flies_lands_through_px4s_land_detector_and_disarms(tm
     assert 0.8 < disarm - touch < 15.0, (touch, disarm)
 
 
+@pytest.mark.long
 @pytest.mark.timeout(150)
 def test_sitl_like_vehicle_default_mission_on_the_companion_estimator(tmp_path: Path) -> None:
     vehicle, p, q, _ = start_vehicle(tmp_path)
