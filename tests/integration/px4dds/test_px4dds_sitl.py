@@ -64,7 +64,7 @@ def _record(**kw: Any) -> None:
 
 
 def _fly(tmp: Path, sitl: Px4DdsSitl, truth: SihTruth, mission: str, *extra: str,
-         timeout_s: float = 300.0, prefix: tuple[str, ...] = ()) -> tuple[Any, Path, float]:
+         timeout_s: float = 300.0, prefix: tuple[str, ...] = (FLIGHTSTACK,)) -> tuple[Any, Path, float]:
     log = tmp / "flight.csv"
     sender = TruthFlowSender(truth, _free_udp_block(1)[0])
     t0 = time.monotonic()
