@@ -628,10 +628,9 @@ class Px4DdsBackend:
                 raise CommandRejected("offboard", self._ack(m.VEHICLE_CMD_DO_SET_MODE, t0), self._mode_name())
             t0 = self.clock()
             self._command(m.VEHICLE_CMD_COMPONENT_ARM_DISARM, 1.0)
-            ok = await self._await(
-                lambda: int(self._status.arming_state) == m.ARMING_STATE_ARMED, self.confirm_timeout_s
-            )
-            if not ok:
+            arm = m.VEHICLE_CMD_COMPONENT_ARM_DISARM
+            ok = await self._await(lambda: self._armed() or self._refused(arm, t0), self.confirm_timeout_s)
+            if not ok or not self._armed():
                 raise CommandRejected(
                     "arm", self._ack(m.VEHICLE_CMD_COMPONENT_ARM_DISARM, t0), self._mode_name()
                 )
@@ -653,20 +652,26 @@ class Px4DdsBackend:
         return NAV_NAMES.get(int(s.nav_state), "?") if s is not None else "no status"
 
     async def disarm(self) -> None:
+        """DISARM, confirmed on vehicle_status; CommandRejected as soon as PX4 refuses (in the air:
+        ``Disarming denied: not landed``). The stack's setpoints keep flowing until PX4 is
+        disarmed, so a refused disarm on the ground does not cut PX4's offboard stream."""
         if self._dds is None:
             raise BackendError("px4dds backend is not connected")
+        cmd = m.VEHICLE_CMD_COMPONENT_ARM_DISARM
+        t0 = self.clock()
+        self._command(cmd, 0.0)
+        ok = await self._await(
+            lambda: self._armed() is False or self._refused(cmd, t0), self.confirm_timeout_s
+        )
+        if not ok or self._armed() is not False:
+            raise CommandRejected("disarm", self._ack(cmd, t0), self._mode_name())
         self._engaged = False
         self._idle_stream = False
-        t0 = self.clock()
-        self._command(m.VEHICLE_CMD_COMPONENT_ARM_DISARM, 0.0)
-        ok = await self._await(
-            lambda: int(self._status.arming_state) != m.ARMING_STATE_ARMED, self.confirm_timeout_s
-        )
-        if not ok:
-            raise CommandRejected(
-                "disarm", self._ack(m.VEHICLE_CMD_COMPONENT_ARM_DISARM, t0), self._mode_name()
-            )
         self._publish_status(self.clock(), force=True)
+
+    def _armed(self) -> bool | None:
+        s = self._status
+        return None if s is None else int(s.arming_state) == m.ARMING_STATE_ARMED
 
     async def send_motors(self, cmd: MotorCommand) -> None:
         raise BackendError("px4dds is a torque-level backend: it takes thrust and torques")

@@ -171,3 +171,27 @@ async def test_no_px4_on_the_domain_is_unreachable_with_a_hint() -> None:
             await b.connect()
     finally:
         await b.close()
+
+
+async def test_refused_disarm_in_the_air_answers_at_once_and_keeps_the_setpoints_flowing() -> None:
+    dom = _domain()
+    fake = FakePx4(dom)
+    b = _backend(dom)
+    try:
+        await b.connect()
+        await b.arm()
+        fake.landed = False
+        t0 = time.monotonic()
+        with pytest.raises(CommandRejected, match="TEMPORARILY_REJECTED"):
+            await b.disarm()
+        assert time.monotonic() - t0 < 0.5  # the refusal, not the 1.5 s confirmation timeout
+        n = len(fake.setpoints)
+        b.send_thrust_torque_nowait(ThrustTorqueCommand(0.0, 6.62, 0.0, 0.0, 0.0))
+        await asyncio.sleep(0.05)
+        assert any(name == "vehicle_torque_setpoint" for _, name, _ in fake.setpoints[n:])
+        fake.landed = True
+        await b.disarm()
+        assert not fake.armed
+    finally:
+        await b.close()
+        fake.close()
