@@ -57,7 +57,7 @@ def _free_udp_block(n: int) -> list[int]:
 
 
 def _free_instance() -> int:
-    for i in range(1, 64):
+    for i in range(1, 200):
         if not Path(f"/tmp/px4_lock-{i}").exists() and not Path(f"/tmp/px4-sock-{i}").exists():
             return i
     raise RuntimeError("no free PX4 instance number")
@@ -167,6 +167,8 @@ class Px4Sitl:
         except subprocess.TimeoutExpired:
             os.killpg(p.pid, signal.SIGKILL)
             p.wait(5.0)
+        for left in (f"/tmp/px4-sock-{self.instance}", f"/tmp/px4_lock-{self.instance}"):
+            Path(left).unlink(missing_ok=True)  # this instance's own, left behind by a signal
 
 
 #: parameters PX4 applies only at boot (EKF2's height reference and aiding sources)
