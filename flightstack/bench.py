@@ -503,5 +503,8 @@ def bench_main(quick: bool = False, as_json: bool = False, markdown: str | None 
     else:
         print(render_table(r))
     if markdown:
-        Path(markdown).write_text(render_markdown(r))
+        from flightstack.bench_peer import with_kept_section
+
+        # the cross-plant section (make bench-peer, tens of minutes) survives a re-run
+        Path(markdown).write_text(with_kept_section(markdown, render_markdown(r)))
     return 0

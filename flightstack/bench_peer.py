@@ -552,6 +552,19 @@ def write_section(path: str, section: str) -> None:
     p.write_text(text, encoding="utf-8")
 
 
+def with_kept_section(path: str, new_text: str) -> str:
+    """``new_text`` with the bench-peer section of the file at ``path`` (if it has one) appended,
+    so ``flightstack bench --markdown`` does not drop the cross-plant table."""
+    from pathlib import Path
+
+    p = Path(path)
+    old = p.read_text(encoding="utf-8") if p.exists() else ""
+    if PEER_BEGIN not in old or PEER_END not in old or PEER_BEGIN in new_text:
+        return new_text
+    sec = old[old.index(PEER_BEGIN) : old.index(PEER_END) + len(PEER_END)]
+    return new_text.rstrip("\n") + "\n\n" + sec + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m flightstack.bench_peer [--markdown PATH] [--sensors] [--seconds S] [--quick]``."""
     import argparse

@@ -163,3 +163,17 @@ def test_a_mission_naming_the_tuned_set_flies_its_feedforward_unless_it_names_on
         )
         got[key] = Components(load_mission(path), parse_backend_uri("sim")).params.feedforward
     assert got == {"set's own": "full", "named": "paper", "paper": "paper"}
+
+
+def test_bench_peer_section_is_replaced_in_place_and_survives_make_bench(tmp_path: Path) -> None:
+    from flightstack.bench_peer import PEER_BEGIN, PEER_END, with_kept_section, write_section
+
+    doc = tmp_path / "benchmarks.md"
+    doc.write_text("# Benchmarks\n\nbody\n")
+    write_section(str(doc), f"{PEER_BEGIN}\nold table\n{PEER_END}\n")
+    write_section(str(doc), f"{PEER_BEGIN}\nnew table\n{PEER_END}\n")
+    text = doc.read_text()
+    assert text.count(PEER_BEGIN) == 1 and "new table" in text and "old table" not in text
+    assert text.startswith("# Benchmarks\n\nbody\n")
+    rerun = with_kept_section(str(doc), "# Benchmarks (re-run)\n")
+    assert rerun.startswith("# Benchmarks (re-run)\n") and "new table" in rerun
