@@ -358,7 +358,9 @@ def params_from_values(values: dict[str, Any], base: ControlParams | None = None
     params = base if base is not None else _PAPER
     for key, value in values.items():
         params = _replace(params, key, key.split("."), value)
-    axes: dict[str, Any] = {a: AxisParams(ude=params.axis(a).ude, pid=tracking_pid(params.axis(a).ude)) for a in AXES}
+    axes: dict[str, Any] = {
+        a: AxisParams(ude=params.axis(a).ude, pid=tracking_pid(params.axis(a).ude)) for a in AXES
+    }
     return dataclasses.replace(params, **axes)
 
 
