@@ -94,6 +94,8 @@ DISARM_WAIT_S = 15.0
 #: while waiting to disarm on the ground: thrust ramped down at this fraction of hover per second
 #: to this fraction of hover (never before the land detector says landed)
 TOUCHDOWN_RAMP_FRAC_S = 1.0
+#: a link status younger than this is the vehicle's word on its armed state [s]
+LINK_FRESH_S = 2.5
 #: the hover-thrust estimator learns from this long after the land detector said airborne [s]
 HOVER_LEARN_AFTER_S = 0.3
 #: one sonar reading held exactly this long in the air marks the sonar stuck [s] (5 periods of
@@ -109,6 +111,8 @@ BLIND_IMU_FRESH_S = 0.05
 #: an IMU sample older than this (5 attitude periods) is no feedback: the attitude loop stops
 #: correcting (torque-free rotor speeds at the commanded thrust) until samples return
 IMU_HOLD_AGE_S = 0.01
+#: ... or this many of the IMU's own sample periods, for a slower IMU stream (PX4 over DDS: 100 Hz)
+IMU_HOLD_PERIODS = 2.5
 TOUCHDOWN_IDLE_FRAC = 0.1
 
 
@@ -237,6 +241,9 @@ class Flight:
         self._touchdown_at_s = math.nan
         self._fresh_range = False
         self._manual_fallback = bool(getattr(components.supervisor_params, "manual_fallback", True))
+        if getattr(backend, "allocation_hook", 0) is None:
+            # a torque-level backend's allocator reports what it delivered (anti-windup)
+            backend.allocation_hook = self.report_allocation  # type: ignore[attr-defined]
         self._disarm_refusals = 0
         self._imu_key: tuple[float, ...] = ()
         self._rng_t = -math.inf
@@ -248,6 +255,7 @@ class Flight:
         self._tau_injected = (0.0, 0.0, 0.0)
         self._imu_changed_s = -math.inf
         self._imu_repeats = 0
+        self._imu_dt_s = 0.002  # mean IMU sample spacing, learnt (the hold age scales with it)
         self._att_restarts = 0
         self._have_sonar = False
         self._sonar_rose = False
@@ -456,6 +464,9 @@ class Flight:
         )
         if key != self._imu_key:
             self._imu_key = key
+            gap = imu.timestamp_s - self._imu_changed_s
+            if 0.0 < gap < 0.1:
+                self._imu_dt_s += 0.05 * (gap - self._imu_dt_s)
             self._imu_changed_s = imu.timestamp_s
             self._imu_repeats = 0
         else:
@@ -603,6 +614,16 @@ class Flight:
         self._request_end(f"task crashed: {name}: {type(exc).__name__}: {exc}")
 
     # ------------------------------------------------------------------ the safe path
+    def _vehicle_reports_armed(self, now_s: float) -> bool:
+        """The supervisor's ``armed`` input: the vehicle's own report while the link is fresh (a
+        vehicle that disarmed itself, e.g. PX4 after landing in a pilot mode, ends the flight);
+        with no fresh link, the runtime's own mode (a lost link is not a disarm)."""
+        link = self.backend.link.get()
+        fresh = link is not None and link.connected and now_s - link.timestamp_s <= LINK_FRESH_S
+        if fresh and link is not None:
+            return bool(link.armed)
+        return self._mode != "disarmed"
+
     def _vehicle_armed(self) -> bool:
         link = self.backend.link.get()
         return bool(link is not None and link.armed)
@@ -991,7 +1012,7 @@ class Flight:
         if box is None or imu is None:
             return None
         _, roll_r, pitch_r, yaw_r, thrust = box
-        if now_s - self._imu_changed_s > IMU_HOLD_AGE_S:
+        if now_s - self._imu_changed_s > max(IMU_HOLD_AGE_S, IMU_HOLD_PERIODS * self._imu_dt_s):
             # no attitude feedback: a controller fed a frozen attitude winds up and flips the
             # vehicle; equal torque-free rotor speeds at the commanded thrust keep it as it is
             self._last_tau = (0.0, 0.0, 0.0)
@@ -1107,8 +1128,11 @@ class Flight:
                 self._request_end(msg)
                 pos.cancel()
                 continue
-            if age <= 1.5 / POSITION_RATE_HZ:
-                continue  # the position loop is alive and runs the supervisor itself
+            if age <= 1.5 / POSITION_RATE_HZ or self._disarm_pending:
+                # the position loop is alive and runs the supervisor itself; or it is waiting on
+                # a disarm after touchdown, when a hand-over (the supervisor, now disarmed, says
+                # not autonomous) would put PX4 into a land mode that refuses the disarm
+                continue
             est = c.estimator.estimate(now)
             decision = c.supervisor_update(self._supervisor_inputs(now, est))
             self._apply_decision(mt, decision)
@@ -1174,7 +1198,7 @@ class Flight:
             if self._att_used
             else None,
             position_loop_age_s=(now_s - self.pos_stats.last_tick_s) if self.pos_stats.ticks else 0.0,
-            armed=self._mode != "disarmed",
+            armed=self._vehicle_reports_armed(now_s),
             # the land detector's state: the simulator's truth never decides anything
             on_ground=self.land.state is LandState.LANDED,
             sonar_stuck=self._sonar_stuck,
@@ -1336,6 +1360,10 @@ class Flight:
                     self.dist.at("pitch_ref", mt) if self.dist.has("pitch_ref") else 0.0
                 )
                 yaw_ref = out.yaw_ref_rad
+                if self._runner_done and out.thrust_n > self._thrust_n:
+                    # the landing reference is on the ground: the thrust only comes down from
+                    # here (an estimate whose height is off must not lift a landed vehicle)
+                    out = out._replace(thrust_n=self._thrust_n)
                 self._thrust_n = out.thrust_n
                 self.blind.observe_command(now, out.roll_ref_rad, out.pitch_ref_rad)
                 ude = (out.ude_x_m_s2, out.ude_y_m_s2, out.ude_z_m_s2)

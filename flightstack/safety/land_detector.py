@@ -23,8 +23,10 @@ in thirds) and leaves ``landed`` at once when the vehicle climbs. Our signals, p
     the body rates below ``max_rate_rad_s`` (PX4 LNDMC_ROT_MAX) and the accelerometer's variance
     small (no free fall, no tumbling).
 ``landed``
-    maybe landed for ``landed_s``; and where the vehicle has its own land detector (PX4
-    EXTENDED_SYS_STATE) it must not say ``in_air``.
+    maybe landed for ``landed_s``. Where the vehicle has its own land detector (PX4
+    EXTENDED_SYS_STATE) and the stack commands no thrust (the pilot flies), it must not say
+    ``in_air``; with the stack's thrust known the measured push of the floor decides (PX4's own
+    detector needs near-idle thrust, which comes after this touchdown; the disarm waits for it).
 ``airborne``
     thrust above ``airborne_thrust_frac`` of hover and either the sonar has risen
     ``sonar_rise_m`` above its minimum for ``airborne_s``, or the vehicle's own detector says
@@ -51,6 +53,8 @@ from flightstack.core.frames import upward_specific_force_m_s2 as _f_up
 from flightstack.core.types import ImuSample, RangeSample
 
 G_M_S2 = 9.80665
+#: a lift-off thrust below this fraction of nominal is not taken as the hover thrust
+SEED_MIN_FRAC = 0.8
 
 
 class LandState(StrEnum):
@@ -117,8 +121,10 @@ class HoverThrustEstimator:
     def seed(self, thrust_n: float) -> float:
         """Start from the thrust at lift-off (the vehicle left the ground at it, so it is close
         to the hover thrust, whatever the vehicle's real mass and rotors): better than the
-        nominal ``m g`` for the first seconds of flight. Bounded like every observation."""
-        if math.isfinite(thrust_n) and thrust_n > 0.0:
+        nominal ``m g`` for the first seconds of flight. Bounded like every observation, and
+        ignored below 0.8 x nominal (a vehicle-side detector that says in-air before the vehicle
+        has lifted would seed a thrust too low to fly)."""
+        if math.isfinite(thrust_n) and thrust_n >= SEED_MIN_FRAC * self.nominal_n:
             lo, hi = self.p.hover_min_frac * self.nominal_n, self.p.hover_max_frac * self.nominal_n
             self.value_n = min(max(thrust_n, lo), hi)
         return self.value_n
@@ -274,9 +280,10 @@ class LandDetector:
         # height with one (a stuck sonar must not hide a vehicle that is flying)
         climb = (self._z0_m - z_m) if (z_m is not None and self._z0_m is not None) else 0.0
         climbed = climb > (p.climb_m if not have_sonar else 2.0 * p.climb_m)
-        up_evidence = (thrust_high or not thrust_known) and (
-            sonar_up or vehicle_landed == "in_air" or climbed
-        )
+        # the vehicle's own in_air is evidence for the take-off (landed, never airborne yet); on
+        # the way down it lags (PX4 waits for idle thrust), so it never undoes our touchdown
+        vehicle_up = vehicle_landed == "in_air" and self.state is LandState.LANDED and not self.ever_airborne
+        up_evidence = (thrust_high or not thrust_known) and (sonar_up or vehicle_up or climbed)
         if up_evidence:
             if self._up_since is None:
                 self._up_since = t_s
@@ -285,9 +292,9 @@ class LandDetector:
         if (
             self.state is not LandState.AIRBORNE
             and self._up_since is not None
-            and (t_s - self._up_since >= p.airborne_s or vehicle_landed == "in_air")
+            and (t_s - self._up_since >= p.airborne_s or vehicle_up)
         ):
-            why = "sonar risen" if sonar_up else "vehicle in air" if vehicle_landed == "in_air" else "climbed"
+            why = "sonar risen" if sonar_up else "vehicle in air" if vehicle_up else "climbed"
             return self._set(LandState.AIRBORNE, t_s, why, sonar_up)
         # ---- ground contact / maybe landed / landed
         if thrust_known:
@@ -295,7 +302,12 @@ class LandDetector:
         else:
             low_thrust = vehicle_landed in ("on_ground", "landing") or sonar_at_min
         still = vz_m_s is None or abs(vz_m_s) <= p.max_vz_m_s
-        gc = low_thrust and still and not sonar_up and vehicle_landed != "in_air"
+        # the vehicle's own detector saying in_air blocks us only when we command no thrust (the
+        # pilot flies): with our thrust known, the floor's measured push is the better evidence,
+        # and PX4's detector needs near-idle thrust, which the runtime commands only after our
+        # touchdown (the disarm then waits for PX4's on_ground)
+        own_in_air = vehicle_landed == "in_air" and not thrust_known
+        gc = low_thrust and still and not sonar_up and not own_in_air
         if thrust_known:
             reaction_ok = self._reaction >= p.min_reaction_m_s2
         else:  # no thrust to compare with: at 1 g, and the sonar or the vehicle says ground
@@ -329,7 +341,7 @@ class LandDetector:
         if self.state is LandState.LANDED:
             return self._keep(detail, sonar_up)
         if self._ml_since is not None and t_s - self._ml_since >= p.maybe_landed_s + p.landed_s:
-            if vehicle_landed != "in_air":
+            if not own_in_air:
                 return self._set(LandState.LANDED, t_s, detail, sonar_up)
         if self._ml_since is not None and t_s - self._ml_since >= p.maybe_landed_s:
             return self._set(LandState.MAYBE_LANDED, t_s, detail, sonar_up)

@@ -94,14 +94,15 @@ def test_build_uses_the_vehicle_estimate_and_skips_flow_prearm_for_position_vehi
     c.estimator.on_imu(_imu(0.0))
     c.estimator.set_on_ground(0.0, True)
     # the pre-arm: no flow or sonar needed with the vehicle's estimate, still needed with ours
-    inputs = c.make_inputs(
+    kw = dict(
         now_s=0.0, estimate=c.estimator.estimate(0.0), flow_age_s=math.inf, range_age_s=math.inf,
         imu_age_s=0.0, flow_quality=0, link=None, rc=None, battery_v=12.0, attitude_loop_age_s=None,
         position_loop_age_s=0.0, armed=False, on_ground=True,
     )
-    failed = c.prearm(inputs)
+    failed = c.prearm(c.make_inputs(**kw))
     assert "flow_fresh" not in failed and "sonar_fresh" not in failed
-    failed2 = c2.prearm(inputs)
+    # each components set builds its own inputs (the vehicle source stands in for flow and sonar)
+    failed2 = c2.prearm(c2.make_inputs(**kw))
     assert "flow_fresh" in failed2 and "sonar_fresh" in failed2
 
 

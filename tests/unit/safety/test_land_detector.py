@@ -74,12 +74,18 @@ def test_low_thrust_in_the_air_is_not_a_landing() -> None:
     assert ld.state is not LandState.LANDED
 
 
-def test_the_vehicles_own_detector_saying_in_air_blocks_landed() -> None:
+def test_the_vehicles_own_in_air_blocks_landed_only_when_the_pilot_flies() -> None:
+    # the stack commands thrust: the floor's measured push decides (PX4's detector lags: it needs
+    # the idle thrust that comes after our touchdown)
     ld, t = _airborne()
     run(ld, t, 2.0, thrust=0.6 * HOVER_N, f_up=G_M_S2, d=0.25, vehicle="in_air")
-    assert ld.state is not LandState.LANDED
-    run(ld, t + 2.0, 1.0, thrust=0.6 * HOVER_N, f_up=G_M_S2, d=0.25, vehicle="on_ground")
     assert ld.state is LandState.LANDED
+    # the pilot flies (no thrust known): the vehicle's own in_air keeps it from landed
+    ld2, t2 = _airborne()
+    run(ld2, t2, 2.0, thrust=math.nan, f_up=G_M_S2, d=0.25, vehicle="in_air")
+    assert ld2.state is not LandState.LANDED
+    run(ld2, t2 + 2.0, 1.0, thrust=math.nan, f_up=G_M_S2, d=0.25, vehicle="on_ground")
+    assert ld2.state is LandState.LANDED
 
 
 def test_spinning_on_the_floor_is_not_landed() -> None:
@@ -112,3 +118,4 @@ def test_hover_thrust_is_learnt_from_the_accelerometer() -> None:
     # seeded from the lift-off thrust, bounded to 0.5-2 x nominal
     assert HoverThrustEstimator(7.0).seed(8.1) == 8.1
     assert HoverThrustEstimator(7.0).seed(100.0) == 14.0
+    assert HoverThrustEstimator(7.0).seed(3.3) == 7.0  # too low to have lifted the vehicle
