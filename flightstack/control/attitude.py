@@ -22,7 +22,7 @@ import numpy as np
 
 from flightstack.control.channel import make_channel
 from flightstack.control.params import ControlParams, NominalVehicle
-from flightstack.control.ude import INPUT_ABS_MAX
+from flightstack.control.ude import INPUT_ABS_MAX, UdeChannel
 from flightstack.core.errors import ConfigError, ControlInputError
 
 TWO_PI = 2.0 * math.pi
@@ -141,6 +141,7 @@ class AttitudeController:
         "_lim",
         "_pending",
         "_last",
+        "_all_ude",
     )
 
     def __init__(self, params: ControlParams, vehicle: NominalVehicle, dt_s: float) -> None:
@@ -165,6 +166,8 @@ class AttitudeController:
         self._lim = (params.tau_roll_max_nm, params.tau_pitch_max_nm, params.tau_yaw_max_nm)
         self._pending: tuple[float, float, float] | None = None
         self._last = (0.0, 0.0, 0.0)
+        # every axis on the UDE law: step takes the channels' one-call path
+        self._all_ude = all(type(c) is UdeChannel for c in self._ch)
 
     def reset(self) -> None:
         """Zero every channel and filter state (on disarm)."""
@@ -266,6 +269,14 @@ class AttitudeController:
             cp._engage(pend[1], e_p, ed_p, rd_p, rdd_p)
             cy._engage(pend[2], e_y, ed_y, rd_y, rdd_y)
             self._pending = None
+        if self._all_ude:
+            t_r, s_r = cr._step_limited(e_r, ed_r, rd_r, rdd_r, lr)
+            t_p, s_p = cp._step_limited(e_p, ed_p, rd_p, rdd_p, lp)
+            t_y, s_y = cy._step_limited(e_y, ed_y, rd_y, rdd_y, ly)
+            self._last = (t_r, t_p, t_y)
+            return AttitudeOutput(
+                t_r, t_p, t_y, -cr._ud, -cp._ud, -cy._ud, s_r or s_p or s_y
+            )
         sat = False
         t_r = cr._command(e_r, ed_r, rd_r, rdd_r)
         if t_r > lr:

@@ -480,6 +480,44 @@ class UdeChannel:
         self._committed_u = u_applied
         self._pending = False
 
+    def _step_limited(
+        self, e: float, e_dot: float, r_dot: float, r_ddot: float, lim: float
+    ) -> tuple[float, bool]:
+        """``_command``, clamp to ``[-lim, lim]``, ``_commit`` in one call (the attitude loop's
+        hot path); returns ``(applied output, clamped)``. Same arithmetic, same state after."""
+        if not self._n1:
+            u = self._command(e, e_dot, r_dot, r_ddot)
+            if u > lim:
+                ua, sat = lim, True
+            elif u < -lim:
+                ua, sat = -lim, True
+            else:
+                ua, sat = u, False
+            self._commit(ua)
+            return ua, sat
+        lam = self.lambda_per_s
+        eps = lam * e + e_dot
+        w0 = self._w0
+        ud = self._c0 * w0 + self._de * e + self._ds * eps
+        a = lam * e_dot + r_ddot + self.k_per_s * eps + ud
+        u = self.b * a
+        self._pe = e
+        self._ps = eps
+        self._pa = a
+        self._pu = u
+        self._ud = ud
+        if u > lim:
+            ua, sat = lim, True
+        elif u < -lim:
+            ua, sat = -lim, True
+        else:
+            ua, sat = u, False
+        aw = 0.0 if ua == u else ua * self._inv_b - a
+        self._w0 = self._a0 * w0 + self._be0 * e + self._bs0 * eps + self._l0 * aw
+        self._committed_u = ua
+        self._pending = False
+        return ua, sat
+
     def _report(self, u_achieved: float) -> None:
         extra = (u_achieved - self._committed_u) * self._inv_b
         if extra == 0.0:
