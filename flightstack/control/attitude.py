@@ -16,7 +16,7 @@ Runs at the attitude-loop rate it was built for (500 Hz in the runtime); no cloc
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import NamedTuple, cast
 
 import numpy as np
 
@@ -270,13 +270,12 @@ class AttitudeController:
             cy._engage(pend[2], e_y, ed_y, rd_y, rdd_y)
             self._pending = None
         if self._all_ude:
-            t_r, s_r = cr._step_limited(e_r, ed_r, rd_r, rdd_r, lr)
-            t_p, s_p = cp._step_limited(e_p, ed_p, rd_p, rdd_p, lp)
-            t_y, s_y = cy._step_limited(e_y, ed_y, rd_y, rdd_y, ly)
+            ur, up, uy = cast("tuple[UdeChannel, UdeChannel, UdeChannel]", self._ch)
+            t_r, s_r = ur._step_limited(e_r, ed_r, rd_r, rdd_r, lr)
+            t_p, s_p = up._step_limited(e_p, ed_p, rd_p, rdd_p, lp)
+            t_y, s_y = uy._step_limited(e_y, ed_y, rd_y, rdd_y, ly)
             self._last = (t_r, t_p, t_y)
-            return AttitudeOutput(
-                t_r, t_p, t_y, -cr._ud, -cp._ud, -cy._ud, s_r or s_p or s_y
-            )
+            return AttitudeOutput(t_r, t_p, t_y, -ur._ud, -up._ud, -uy._ud, s_r or s_p or s_y)
         sat = False
         t_r = cr._command(e_r, ed_r, rd_r, rdd_r)
         if t_r > lr:
