@@ -598,11 +598,11 @@ class Flight:
             self.outcome.error = exc
         if isinstance(exc, LinkLost):
             self.outcome.link_lost = True
-            self.event(mt, "error", f"{name}: {type(exc).__name__}: {exc}")
+            self.event(mt, "error", f"{type(exc).__name__}: {exc} (in the {name})")
             self._request_end(f"link lost: {exc}", aborted=False)
             return
         if isinstance(exc, BackendError):
-            self.event(mt, "error", f"{name}: {type(exc).__name__}: {exc}")
+            self.event(mt, "error", f"{type(exc).__name__}: {exc} (in the {name})")
             self._request_end(f"{name}: backend error: {exc}")
             return
         self.outcome.aborted = self.outcome.aborted or f"task crashed: {type(exc).__name__}: {exc}"
