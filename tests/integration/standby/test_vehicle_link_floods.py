@@ -32,6 +32,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from drivers.px4_watchdog import free_udp_port
@@ -41,6 +42,9 @@ ENV = {**os.environ, "MAVLINK20": "1", "PYTHONPATH": str(ROOT)}
 MISSION = "name: flood\nsegments:\n  - takeoff: {altitude_m: 0.7}\n  - hover: {duration_s: 8}\n  - land\n"
 FLOOD_DATAGRAMS = 18_500
 FLOOD_S = 3.0
+
+# real-time flights under a flood: minutes of wall time and load-sensitive; `make test-long`
+pytestmark = pytest.mark.long
 
 
 def _hostile_frames(rng: random.Random) -> list[bytes]:
@@ -121,15 +125,43 @@ def test_px4_vehicle_port_flood_keeps_the_link(tmp_path: Path) -> None:
     vlog = tmp_path / "vehicle.stderr"
     with open(vlog, "wb") as verr:
         vehicle = subprocess.Popen(
-            [sys.executable, "-m", "sim_backend.mavlink_vehicle", "--mavlink", f"udpout:127.0.0.1:{port}",
-             "--flow", f"udpout:127.0.0.1:{flow_port}"], cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=verr)
+            [
+                sys.executable,
+                "-m",
+                "sim_backend.mavlink_vehicle",
+                "--mavlink",
+                f"udpout:127.0.0.1:{port}",
+                "--flow",
+                f"udpout:127.0.0.1:{flow_port}",
+            ],
+            cwd=ROOT,
+            env=ENV,
+            stdout=subprocess.DEVNULL,
+            stderr=verr,
+        )
     log = tmp_path / "flood.csv"
     run: subprocess.Popen[bytes] | None = None
     try:
         run = subprocess.Popen(
-            [sys.executable, "-m", "flightstack.cli", "run", str(tmp_path / "m.yaml"), "--backend",
-             f"px4:udpin://127.0.0.1:{port}", "--flow", f"udpin:127.0.0.1:{flow_port}", "--log", str(log),
-             "--quiet"], cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+            [
+                sys.executable,
+                "-m",
+                "flightstack.cli",
+                "run",
+                str(tmp_path / "m.yaml"),
+                "--backend",
+                f"px4:udpin://127.0.0.1:{port}",
+                "--flow",
+                f"udpin:127.0.0.1:{flow_port}",
+                "--log",
+                str(log),
+                "--quiet",
+            ],
+            cwd=ROOT,
+            env=ENV,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+        )
         _wait_for(Path(str(log) + ".events.csv"), "takeoff_confirmed", run, 40.0)
         sent = _px4_flood(port, seed=19)
         out, err = run.communicate(timeout=90.0)
@@ -142,9 +174,11 @@ def test_px4_vehicle_port_flood_keeps_the_link(tmp_path: Path) -> None:
             vehicle.wait(10.0)
     outcome, meta = _judge(log, run.returncode)
     stats = meta["link_stats"]
-    print(f"px4 flood: sent {sent}; outcome {outcome} ({out.decode().strip()}); link: errors "
-          f"{stats.get('errors')}, bad_content {stats.get('bad_content')}, other_system "
-          f"{stats.get('other_system')}, from_vehicle {stats.get('from_vehicle')}")
+    print(
+        f"px4 flood: sent {sent}; outcome {outcome} ({out.decode().strip()}); link: errors "
+        f"{stats.get('errors')}, bad_content {stats.get('bad_content')}, other_system "
+        f"{stats.get('other_system')}, from_vehicle {stats.get('from_vehicle')}"
+    )
     assert sum(sent.values()) == FLOOD_DATAGRAMS
     assert stats["errors"] > 0 and stats["bad_content"] > 0, stats  # the drops are counted
     assert stats["other_system"] > 0, stats
@@ -156,17 +190,46 @@ def test_asctec_serial_flood_keeps_the_link(tmp_path: Path) -> None:
     flow_port = free_udp_port()
     with open(tmp_path / "vehicle.stderr", "wb") as verr:
         vehicle = subprocess.Popen(
-            [sys.executable, "-m", "sim_backend.asctec_vehicle", "--flow", f"udpout:127.0.0.1:{flow_port}",
-             "--report", str(report), "--flood", "after_motors_s=3,duration_s=3,fraction=0.5"],
-            cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=verr)
+            [
+                sys.executable,
+                "-m",
+                "sim_backend.asctec_vehicle",
+                "--flow",
+                f"udpout:127.0.0.1:{flow_port}",
+                "--report",
+                str(report),
+                "--flood",
+                "after_motors_s=3,duration_s=3,fraction=0.5",
+            ],
+            cwd=ROOT,
+            env=ENV,
+            stdout=subprocess.PIPE,
+            stderr=verr,
+        )
     log = tmp_path / "flood.csv"
     try:
         assert vehicle.stdout is not None
         pty = vehicle.stdout.readline().decode().strip()
         run = subprocess.run(
-            [sys.executable, "-m", "flightstack.cli", "run", str(tmp_path / "m.yaml"), "--backend",
-             f"asctec:{pty}", "--flow", f"udpin:127.0.0.1:{flow_port}", "--log", str(log), "--quiet"],
-            cwd=ROOT, env=ENV, capture_output=True, timeout=120.0)
+            [
+                sys.executable,
+                "-m",
+                "flightstack.cli",
+                "run",
+                str(tmp_path / "m.yaml"),
+                "--backend",
+                f"asctec:{pty}",
+                "--flow",
+                f"udpin:127.0.0.1:{flow_port}",
+                "--log",
+                str(log),
+                "--quiet",
+            ],
+            cwd=ROOT,
+            env=ENV,
+            capture_output=True,
+            timeout=120.0,
+        )
     finally:
         if vehicle.poll() is None:
             vehicle.send_signal(signal.SIGINT)
