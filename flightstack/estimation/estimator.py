@@ -489,15 +489,6 @@ class Estimator:
             n["rejected_no_attitude"] += 1
             return
         self._t_flow_last = t
-        # the time this sample accounts for: since the previous sample seen (accepted or not).
-        # A PX4FLOW's integration time is exactly that; a sample lost on the way (or overwritten
-        # in a mailbox read slower than the camera sends) or a source integrating only part of
-        # the interval makes it shorter, and integrating position over the integration time then
-        # loses that share of the motion (issue 15 item 7: 0.72 x on PX4 SITL). The velocity is
-        # still angle / integration time; the position advances by it over the spacing.
-        spacing = t - t_last if t_last is not None else dt
-        if not dt <= spacing <= p.flow_max_interval_s:
-            spacing = dt
         self._flow_quality = q
         if p.range_from_flow:
             d_m = s.distance_m
@@ -579,7 +570,7 @@ class Estimator:
             recovering = t_ok is None or t - t_ok > p.flow_timeout_s
             ok = self._fused_flow(t, e_mid, cr, sr, cp, sp, y_m, vbx, vby, sig_v, h, recovering)
         else:
-            ok = self._paper_flow(y_m, vbx, vby, dt, sig_v, spacing)
+            ok = self._paper_flow(y_m, vbx, vby, dt, sig_v)
         fm = self._flow_meas
         if fm is not None and not self._integrity:
             self._monitor_flow(t, dt, fm[0], fm[1])
@@ -1420,20 +1411,17 @@ class Estimator:
 
     # ------------------------------------------------------------------ internals: paper
 
-    def _paper_flow(self, yaw: float, vbx: float, vby: float, dt: float, sig_v: float,
-                    span: float) -> bool:
-        """Paper: position integrates the flow velocity over ``span`` (the time since the
-        previous flow sample, see :meth:`on_flow`); the velocity low-pass runs on ``dt``."""
+    def _paper_flow(self, yaw: float, vbx: float, vby: float, dt: float, sig_v: float) -> bool:
         cy, sy = _cos(yaw), _sin(yaw)
         vn = cy * vbx - sy * vby
         ve = sy * vbx + cy * vby
         self._flow_meas = (vn, ve)
-        self._x += vn * span
-        self._y += ve * span
+        self._x += vn * dt
+        self._y += ve * dt
         a = 1.0 - _exp(-self._w_vel * dt)
         self._vx += a * (vn - self._vx)
         self._vy += a * (ve - self._vy)
-        self._var_xy += (sig_v * span) ** 2
+        self._var_xy += (sig_v * dt) ** 2
         self._paper_vel_std = sig_v * _sqrt(a / (2.0 - a))
         return True
 
