@@ -3,7 +3,7 @@
 This is the protocol of ETH's replacement firmware for the AutoPilot's high-level processor
 (HLP), the higher-rate serial path: subscribed telemetry up to 1 kHz per packet and attitude/thrust
 commands that the HLP forwards to the LL over SPI at 1 kHz, on a UART that autobauds up to
-921600. Reference: ``shared/reference/protocols.md`` A.9 and the ETH sources
+921600. References (docs/asctec.md): the ETH sources
 (``asctec_hl_comm/HL_interface.h``, ``asctec_hl_interface/src/comm.cpp``,
 ``hl_interface.cpp``, ``asctec_hl_firmware/sdk.c``).
 

@@ -1,7 +1,7 @@
 """PX4 facts shared by the PX4 backend and the simulated PX4 vehicle (pure, no I/O).
 
 - Flight-mode encoding of ``HEARTBEAT.custom_mode``: main mode in bits 16-23, sub mode in bits
-  24-31 (PX4 ``px4_custom_mode.h``; shared/reference/protocols.md C.3).
+  24-31 (PX4 ``px4_custom_mode.h``; docs/px4.md).
 - The PX4 parameters this stack reads or the simulated vehicle honours, with PX4's defaults
   (PX4 ``commander_params.c`` / ``mc_pos_control_params.c``; px4-offboard-observed.md).
 - PX4's *bytewise* parameter encoding: an INT32 parameter travels as the float whose bit

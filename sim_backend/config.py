@@ -8,7 +8,7 @@ controller-nominal vs true mismatch the paper's UDE is meant to absorb (paper Se
 uncertainties ... caused by aerodynamic effects, battery voltage dropping, and payload change").
 
 Frames: world NED (z down, ground plane at z = 0), body FRD. Units SI, in the field names.
-Vehicle constants cite their source (see ``shared/reference/hummingbird-params.md``).
+Vehicle constants cite their public source beside each value (docs/simulator.md).
 """
 
 from __future__ import annotations

@@ -1,8 +1,7 @@
 """The simulator as a PX4-like vehicle over MAVLink 2 (``flightstack sim-vehicle --mavlink URL``).
 
-What it does, and why, is in docs/px4.md; the wire facts come from shared/reference/
-mavsdk-probe.md (what MAVSDK 4.1 needs), px4-offboard-observed.md (what a real PX4 v1.15 SITL
-did) and protocols.md C. In short:
+What it does, and why, is in docs/px4.md: the wire facts come from MAVLink common.xml, what
+MAVSDK 4.1 needs and what a real PX4 v1.15 SITL did (measured there). In short:
 
 - HEARTBEAT at 1 Hz from system 1 / component 1, autopilot PX4, quadrotor, PX4 custom-mode
   encoding; one more heartbeat right after every accepted arm or mode change (as PX4 does).

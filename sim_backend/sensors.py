@@ -6,7 +6,7 @@ pure-Python formulas they share with tests.
 Every sample is stamped with the time it was *taken* (the plant step it was sampled at); the
 simulator releases it ``latency`` later (:meth:`sim_backend.sim.Simulation.take_samples`).
 
-PX4FLOW (``shared/reference/protocols.md`` B.1, B.3), MAVLink ``OPTICAL_FLOW_RAD`` conventions,
+PX4FLOW (PX4-Flow firmware and MAVLink common.xml), MAVLink ``OPTICAL_FLOW_RAD`` conventions,
 sensor axes = body FRD axes, over one integration interval ``dt``:
 
     integrated_x = integral(w_x - v_y / d) dt       integrated_y = integral(w_y + v_x / d) dt

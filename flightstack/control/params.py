@@ -3,7 +3,7 @@
 Parameter sets (``PARAM_SETS``, ``get_params``):
 
 ``paper``
-    Table 2 of the paper converted to SI, read as ``shared/reference/paper-notes.md`` explains.
+    Table 2 of the paper converted to SI, as docs/paper.md explains.
 
     - roll, pitch: lambda 1 1/s, k 10 1/s, T 0.016 s, b 0.0067 N m per rad/s^2 (``b = c I``; the
       Hummingbird's I_xx = I_yy ~ 0.007 kg m^2, so the table is already in N m and rad).
@@ -134,7 +134,7 @@ class NominalVehicle:
 
 
 # Mass: the paper (675 g with sensors, Sec 5.1.1). Everything else: RotorS hummingbird.xacro
-# (ethz-asl/rotors_simulator cd813b7; shared/reference/hummingbird-params.md section 1):
+# (ethz-asl/rotors_simulator cd813b7, rotors_description/urdf/hummingbird.xacro):
 # arm 0.17 m, I 0.007/0.007/0.012 kg m^2, motor constant 8.54858e-06 N/(rad/s)^2, moment
 # constant 0.016 m (yaw torque = 0.016 x rotor thrust), rotor speed 0..838 rad/s.
 _ROTORS_KF_N_S2 = 8.54858e-06
