@@ -1,7 +1,8 @@
 """Sans-I/O codec for the AscTec AutoPilot low-level processor's serial "scientific interface".
 
 References: the AscTec Hummingbird/AutoPilot manual p.15-17 and 24-26, CCNY ``asctec_drivers``,
-ETH ``asctec_mav_framework`` (docs/asctec.md). Nothing here does I/O or reads a clock: bytes go in, decoded values come out, and commands are encoded into bytes (the h11 pattern).
+ETH ``asctec_mav_framework`` (docs/asctec.md). Nothing here does I/O or reads a clock: bytes go
+in, decoded values come out, and commands are encoded into bytes (the h11 pattern).
 The async shell is :mod:`drivers.asctec_backend`; the emulator :mod:`sim_backend.asctec_vehicle`
 uses the device-side half.
 
