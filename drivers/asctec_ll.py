@@ -132,7 +132,7 @@ RC_CHANNEL_MAX = 4095
 RC_CENTER = 2048  # stick centre on RC channels 0..4095 (AscTec HL SDK sdk.h; docs/asctec.md)
 RC_SERIAL_ENABLE_THRESHOLD = 2048  # HL SDK: channel[4] > 2048 enables the serial interface
 
-# Struct layouts (sizes derived with gcc natural alignment, protocols.md A.8)
+# Struct layouts (sizes derived with gcc natural alignment, docs/protocols.md#asctec-ll-structs)
 LL_STATUS_FMT = struct.Struct("<hhhhbbbbhh")  # 16 B
 IMU_CALCDATA_FMT = struct.Struct("<6i6h14i")  # 92 B
 RC_DATA_FMT = struct.Struct("<8H8HBx")  # 34 B
@@ -151,7 +151,7 @@ MAX_PAYLOAD_B = 128  # larger than every struct we poll; bounds how long a bogus
 # Scale factors
 ANGLE_LSB_DEG = 1e-3  # IMU_CALCDATA angles: 1000 = 1 deg
 # IMU_CALCDATA angvel: "raw 16 bit, bias free". CCNY uses 1/64.8, UPenn 0.0154, ETH/APSDK 0.015
-# deg/s per LSB; protocols.md A.8 settles on ~0.0154.
+# deg/s per LSB; the two that agree give ~0.0154 (docs/protocols.md#asctec-ll-structs).
 ANGVEL_LSB_DEG_S = 0.0154
 ACC_LSB_G = 1e-4  # -10000..+10000 = -1 g..+1 g
 

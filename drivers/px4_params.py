@@ -3,7 +3,7 @@
 - Flight-mode encoding of ``HEARTBEAT.custom_mode``: main mode in bits 16-23, sub mode in bits
   24-31 (PX4 ``px4_custom_mode.h``; docs/px4.md).
 - The PX4 parameters this stack reads or the simulated vehicle honours, with PX4's defaults
-  (PX4 ``commander_params.c`` / ``mc_pos_control_params.c``; px4-offboard-observed.md).
+  (PX4 ``commander_params.c`` / ``mc_pos_control_params.c``; docs/px4.md#px4-v115-offboard-behaviour).
 - PX4's *bytewise* parameter encoding: an INT32 parameter travels as the float whose bit
   pattern is the integer (``MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE``).
 - The pre-arm parameter policy (:func:`check_offboard_params`): what this stack refuses or warns
@@ -172,7 +172,7 @@ def _p(name: str, is_int: bool, default: float, lo: float, hi: float, doc: str) 
     return Px4ParamSpec(name=name, is_int=is_int, default=default, min_value=lo, max_value=hi, doc=doc)
 
 
-# Defaults: PX4 v1.15 commander_params.c / mc_pos_control params, as px4-offboard-observed.md lists them.
+# Defaults: PX4 v1.15 commander_params.c / mc_pos_control params (docs/px4.md#px4-v115-offboard-behaviour).
 PX4_PARAMS: dict[str, Px4ParamSpec] = {
     p.name: p
     for p in (

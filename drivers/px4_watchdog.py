@@ -9,7 +9,7 @@ in a loop task blocks every coroutine). :class:`VehicleLink` owns the vehicle's 
                                          watchdog thread (same link, own commands)
 
 - Every vehicle frame is forwarded unchanged to MAVSDK, so MAVSDK discovers, commands and
-  streams exactly as if it were connected directly (mavsdk-probe.md); every MAVSDK frame is
+  streams exactly as if it were connected directly (docs/px4.md#mavsdk-41-on-the-wire); every MAVSDK frame is
   forwarded to the vehicle, except SET_ATTITUDE_TARGET while the **setpoint gate** is closed.
 - The router thread decodes the vehicle's telemetry (HEARTBEAT, ATTITUDE, HIGHRES_IMU,
   RC_CHANNELS, SYS_STATUS, LOCAL_POSITION_NED, EXTENDED_SYS_STATE, COMMAND_ACK, STATUSTEXT)
@@ -25,9 +25,9 @@ in a loop task blocks every coroutine). :class:`VehicleLink` owns the vehicle's 
 - The gate also closes the instant a heartbeat shows the vehicle left OFFBOARD (pilot switch,
   PX4 failsafe), on link loss and on ``release_control``: the stack stops commanding within one
   frame of noticing, without waiting for MAVSDK's own 3 s heartbeat watchdog.
-- Optional MAVLink 2 signing (protocols.md D): MAVSDK 4.1 cannot sign, so with a key the router
-  verifies the vehicle's signatures and re-signs every forwarded MAVSDK frame (keeping MAVSDK's
-  system/component ids) and its own commands.
+- Optional MAVLink 2 signing (docs/protocols.md#mavlink-signing): MAVSDK 4.1 cannot sign, so
+  with a key the router verifies the vehicle's signatures and re-signs every forwarded MAVSDK
+  frame (keeping MAVSDK's system/component ids) and its own commands.
 
 Pure parts (URL translation, :class:`SetpointWatchdog`, :class:`TimeMap`) are separate from the
 thread so they are tested without sockets.

@@ -1,6 +1,6 @@
 """PX4FLOW over I2C: sans-I/O frame decoding and a reader on a Linux I2C bus (smbus2).
 
-Layouts (protocols.md B.4; PX4-Flow ``i2c_frame.h`` and ``i2c.c``; PX4 ``px4flow.cpp``), all
+Layouts (docs/protocols.md#px4flow-i2c; PX4-Flow ``i2c_frame.h`` and ``i2c.c``; PX4 ``px4flow.cpp``), all
 little-endian:
 
 ``i2c_frame`` (22 bytes, ``<H 5h 3h B B h``): frame_count; pixel_flow_x_sum, pixel_flow_y_sum

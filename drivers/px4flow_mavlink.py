@@ -1,7 +1,7 @@
 """PX4FLOW over MAVLink (USB, serial or UDP via pymavlink): sans-I/O conversion and decoding, and an
 asyncio source publishing FlowSample / RangeSample.
 
-Units (protocols.md B.3, MAVLink ``common.xml``):
+Units (docs/protocols.md#px4flow-mavlink, MAVLink ``common.xml``):
 
 - OPTICAL_FLOW_RAD (106): ``integration_time_us`` us -> s; ``integrated_x/y`` and
   ``integrated_x/y/zgyro`` rad, kept in MAVLink's axes, which are the FlowSample's (x: rotation

@@ -1,6 +1,6 @@
 """The ``flightstack`` command line.
 
-Exit codes (contracts.md): ``run``: 0 completed and expectations held; 1 failsafe, refused arm
+Exit codes (docs/contracts.md#exit-codes): ``run``: 0 completed and expectations held; 1 failsafe, refused arm
 or pre-arm check, or failed expectation; 2 invalid input; 3 backend unreachable or link lost
 (2 wins over 3, 3 over 1). ``check``: 0 or 2. Other commands: 0, 2 invalid input, 3 backend
 unreachable. Errors are one line; ``--debug`` adds the traceback.

@@ -11,7 +11,7 @@ controller:
   position: ude
   attitude: ude
   params: paper
-  feedforward: physical  # the paper's law feeds r_ddot forward 58x too weakly (paper-notes.md)
+  feedforward: physical  # the paper's law feeds r_ddot forward 58x too weakly (docs/paper.md#feed-forward)
 estimator:
   mode: fused
 segments:

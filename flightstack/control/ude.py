@@ -9,7 +9,7 @@ thrust change) and ``D`` the lumped uncertainty. With ``e = r - y``, ``e_dot = r
     a   = lambda e_dot + r_ddot + k eps + u_d                                   (eq 14)
     u_d = L^-1[G/(1 - G)] * (eps_dot + k eps)                                   (eq 20)
 
-(eqs 21/28 print ``k eps_dot + lambda eps`` in the braces: a typo, see paper-notes.md). The
+(eqs 21/28 print ``k eps_dot + lambda eps`` in the braces: a typo, docs/paper.md#the-eq-2128-typo). The
 implementable form needs only ``eps``: ``u_d = H1(s) (1 + k/s) eps`` with ``H1 = s G/(1 - G)``,
 proper for a strictly proper ``G`` with ``G(0) = 1``. The ``1/s`` acts on
 ``eps = lambda e + e_dot``; its ``e_dot`` part integrates to ``e - e(0)``, so the block keeps
@@ -20,7 +20,7 @@ proper for a strictly proper ``G`` with ``G(0) = 1``. The ``1/s`` acts on
 
 With ``G = 1/(T s + 1)``, ``H1 = 1/T`` and the block *is* the PID of eq 46/47 (zero state =
 eq 46/47 with a zero integral). The exact UDE of eq 20 started at t0 differs from that by a
-constant, ``-(eps(t0) + k e(t0))/T`` (the notes' ``-eps(0)/T``, plus the ``-k e(0)/T`` that
+constant, ``-(eps(t0) + k e(t0))/T`` (the closed form's ``-eps(0)/T``, plus the ``-k e(0)/T`` that
 ``int(e_dot) = e - e(0)`` brings): its estimate ``u_d`` starts at zero. ``engage`` sets the
 integrating state to whatever constant makes the output continuous (``engage(None, ...)``
 reproduces the exact UDE's start), so neither form jumps when a controller takes over.

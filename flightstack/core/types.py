@@ -53,7 +53,7 @@ class ImuSample:
 
 @dataclass(frozen=True, slots=True)
 class FlowSample:
-    """One PX4FLOW OPTICAL_FLOW_RAD-style sample (MAVLink conventions, protocols.md B.3).
+    """One PX4FLOW OPTICAL_FLOW_RAD-style sample (MAVLink conventions, docs/protocols.md#px4flow-mavlink).
 
     integrated_x_rad: flow about the sensor x axis (rotation-induced + translation: w_x - v_y/d)
     integrated_y_rad: flow about the sensor y axis (w_y + v_x/d)

@@ -2,7 +2,7 @@
 
 Prints ``OK <path>`` on standard output for each valid file and the one-line
 ``FILE:LINE: KEY: problem`` on standard error for each invalid one. Exit code 0 when every
-file is valid, 2 otherwise (contracts.md). The only I/O here is reading the files and
+file is valid, 2 otherwise (docs/contracts.md#exit-codes). The only I/O here is reading the files and
 printing. The checks are ``schema.load_mission``'s and then the ones ``flightstack run`` makes
 before it opens the backend (``flightstack.runtime.run.preflight``: the flight's components
 for the backend, e.g. controller overrides, supervisor parameters, the simulator's

@@ -54,7 +54,7 @@ GEOFENCE_MARGIN_M = 0.2
 # Default fence: a typical indoor flight arena (6 m x 6 m, 2.5 m high) around the take-off point.
 DEFAULT_FENCE_HALF_WIDTH_M = 3.0
 DEFAULT_FENCE_MAX_ALTITUDE_M = 2.5
-# The largest fence we accept (the position estimate drifts; see paper-notes.md Case II).
+# The largest fence we accept (the position estimate drifts; the paper's Case II, docs/paper.md).
 MAX_FENCE_EXTENT_M = 100.0
 MAX_FENCE_ALTITUDE_M = 10.0
 
@@ -100,5 +100,5 @@ MAX_DIST_FREQUENCY_HZ = 50.0  # half the position loop's 100 Hz
 
 # ----------------------------------------------------------------------------- simulation
 MAX_WIND_M_S = 10.0
-MAX_MISMATCH_FRAC = 0.5  # +-50%: the spread between published Hummingbird models (hummingbird-params.md)
+MAX_MISMATCH_FRAC = 0.5  # +-50%: the spread between published Hummingbird models (docs/vehicle.md)
 MAX_PAYLOAD_KG = 0.2  # paper Sec 1: the Hummingbird's payload limit is about 200 g

@@ -97,7 +97,8 @@ FloatArray = npt.NDArray[np.float64]
 # (start_s, end_s) in mission time, either side None for open; None for the default selection
 Window = tuple[float | None, float | None] | None
 
-RECOVERY_THRESHOLD_M = 0.1  # paper-notes: "the 1 s moving average of |error| first falls below 0.1 m"
+# docs/paper.md#recovery: "the 1 s moving average of |error| first falls below 0.1 m"
+RECOVERY_THRESHOLD_M = 0.1
 RECOVERY_WINDOW_S = 1.0
 PEAK_TAIL_S = 10.0  # the off-edge peak (paper Case III: peaks "after the disturbances ... disabled")
 POSITION_AXES = ("x", "y", "z")

@@ -68,17 +68,17 @@ class SupervisorParams:
 
     # --- freshness
     estimate_timeout_s: float = 0.2
-    #: PX4FLOW streams at 10 Hz over MAVLink by default (protocols.md B.1): 5 samples missed
+    #: PX4FLOW streams at 10 Hz over MAVLink by default (docs/protocols.md#px4flow-mavlink): 5 samples missed
     flow_timeout_s: float = 0.5
     range_timeout_s: float = 0.5
     imu_timeout_s: float = 0.1
-    #: PX4's COM_RC_LOSS_T default (px4-offboard-observed.md)
+    #: PX4's COM_RC_LOSS_T default (docs/px4.md#px4-v115-offboard-behaviour)
     rc_timeout_s: float = 0.5
     #: MAVLink heartbeats come at 1 Hz: two missed heartbeats plus jitter
     link_timeout_s: float = 2.5
 
     # --- estimator rule
-    #: PX4FLOW quality is 0 or 112..255 (protocols.md B.1); >100 is the suggested floor (B.6)
+    #: PX4FLOW quality is 0 or 112..255; >100 is the suggested floor (docs/protocols.md#px4flow-quality)
     min_flow_quality: float = 100.0
     #: below the sonar minimum range flow is out of focus and the estimator bridges the dead zone
     flow_check_min_alt_m: float = 0.3

@@ -15,8 +15,9 @@ on ``s = j omega``; a low |E/D| is good rejection, a low |b C| at high frequency
 Eq 42 assumes the channel's ``b`` is the plant's. On a plant whose input gain is ``b_plant``
 (x, y: ``1/g`` rad per m/s^2; z: the mass; roll, pitch: the inertia) the same loop gives
 ``E/D = -1 / (s^2 + (b / b_plant) C(s))``, which is eq 42 exactly when ``b = b_plant``. The
-paper's x, y and z gains sit far below the physical ones (paper-notes: 58x for x, y), so its sets
-are compared on the physical plant this way (``responses(..., b_plant=...)``, the plot).
+paper's x, y and z gains sit far below the physical ones (58x for x, y:
+docs/paper.md#table-2-in-si), so its sets are compared on the physical plant this way
+(``responses(..., b_plant=...)``, the plot).
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@
 # Signs: a negative pitch torque (nose down) pushes the vehicle to +x, a positive roll
 # torque to +y, which gives the paper's signs.
 # The paper's platform (ESCs, program units) makes these peaks; a faithful linear model of
-# our cascade gives about 0.11 m (paper-notes.md), so only stability and recovery are
+# our cascade gives about 0.11 m (docs/paper.md#physics-checks), so only stability and recovery are
 # checked: peaks at most 25% above the paper's largest, recovery within 5 s, steady-state
 # RMSE over the paper's windows (Table 3) with a 50% margin.
 # Mission time as in Case III(a): disturbance times are the paper's, take-off takes 2.3 s.

@@ -3,7 +3,7 @@
 # references) from 10 s on, for a flight of more than 130 s. Parameters: the Case V set
 # (paper_case5: UDE k = 0.09, lambda = 0.7, T = 0.0118 s with the eq 49 filter; PID of
 # Table 5). This file flies the Table 5 PID position loops.
-# The PID keeps a periodic error of roughly 0.8 m peak (paper Fig 16; paper-notes.md): the
+# The PID keeps a periodic error of roughly 0.8 m peak (paper Fig 16; docs/paper.md#physics-checks): the
 # limits only check that it stays stable (RMSE over 60-140 s under 1 m) and inside the fence;
 # compare the log with case5_ude.yaml's (flightstack report --compare).
 # Timeline: take-off 0-2.3 s, hover 2.3-142.3 s (disturbed 10-142 s), land.

@@ -5,7 +5,7 @@
 # Table 5). This file flies the UDE position loops with the eq 49 internal-model filter.
 # The UDE with the eq 49 filter (w = 0.2 pi, Q = 1) cancels the sinusoid: RMSE over 60-140 s
 # (after the slow 11 s transient) at most 0.10 m in x and y; the PID (case5_pid.yaml) keeps a
-# periodic error of about 0.8 m peak (paper Fig 16; paper-notes.md).
+# periodic error of about 0.8 m peak (paper Fig 16; docs/paper.md#physics-checks).
 # Timeline: take-off 0-2.3 s, hover 2.3-142.3 s (disturbed 10-142 s), land.
 name: case5_ude
 description: Paper Case V with the UDE position loops with the eq 49 internal-model filter, 5 deg 0.1 Hz sinusoid on x and y.

@@ -1,6 +1,6 @@
-"""MAVLink 2 signing on the vehicle link (protocols.md D).
+"""MAVLink 2 signing on the vehicle link (docs/protocols.md#mavlink-signing).
 
-MAVSDK 4.1 cannot sign (mavsdk-probe.md), so a vehicle that only accepts signed commands cannot be
+MAVSDK 4.1 cannot sign (docs/px4.md#mavsdk-41-on-the-wire), so a vehicle that only accepts signed commands cannot be
 flown by MAVSDK alone. The backend's link thread verifies the vehicle's signatures and re-signs
 every MAVSDK frame with the shared key, keeping MAVSDK's system and component ids.
 """

@@ -2,7 +2,7 @@
 
 Not the product simulator (that is ``sim_backend``): a plain rigid body in NED/FRD with the
 full thrust projection (eqs 6-8), Euler ZYX kinematics, ``I w_dot = tau - w x I w``, torques
-from eq 2 and a first-order rotor lag (20 ms, as paper-notes.md's physics checks use).
+from eq 2 and a first-order rotor lag (20 ms, as the physics checks of docs/paper.md#physics-checks use).
 Integrated with semi-implicit Euler at 1 kHz; the rotor lag is discretised exactly.
 
 ``fly`` runs the real ``Cascade`` on it: position loop 100 Hz, attitude loop 500 Hz, with the

@@ -1,4 +1,4 @@
-"""Model-level closed-loop checks of the shipped parameter sets (paper-notes.md "Physics checks").
+"""Model-level closed-loop checks of the shipped parameter sets (docs/paper.md#physics-checks).
 
 The full cascade (``Cascade``: UDE position loop 100 Hz -> UDE attitude loop 500 Hz -> mixer)
 flies the nonlinear quadrotor of ``control_quad_model`` (rigid body, eqs 6-8, 20 ms rotor lag),
@@ -69,7 +69,7 @@ def test_case3b_attitude_torque_steps_are_rejected() -> None:
         for edge in edges:
             peak, rec = edge_metrics(f.t_s, err, edge, edge + 15.0)
             print(f"Case III(b) {name} edge {edge:.0f} s: peak {peak:+.3f} m, recovery {rec:.2f} s")
-            # then stable and recovered (the paper's peaks are platform-specific: paper-notes.md)
+            # then stable and recovered (the paper's peaks are platform-specific: docs/paper.md#physics-checks)
             assert abs(peak) < 0.6
             assert rec <= RECOVERY_S
     assert abs(f.x_m[-100:]).max() < 0.02 and abs(f.y_m[-100:]).max() < 0.02
@@ -92,7 +92,7 @@ def test_case5_ude_internal_model_leaves_a_tenth_of_the_pid_periodic_error(case5
             amps[law, axis] = sinusoid_amplitude(f.t_s, err, 0.1, 60.0, 130.0)
             print(f"Case V {law} {axis}: periodic error amplitude {amps[law, axis]:.4f} m")
     for axis in ("x", "y"):
-        # then the PID shows the large periodic error the paper reports (notes: about 0.8 m)
+        # then the PID shows the large periodic error the paper reports (docs/paper.md#physics-checks: about 0.8 m)
         assert 0.5 < amps["pid", axis] < 1.1
         # and the UDE with eq 49 at most a tenth of it
         assert amps["ude", axis] <= 0.1 * amps["pid", axis]
@@ -107,7 +107,7 @@ def test_case5_notch_is_narrow_a_detuned_disturbance_is_only_partly_rejected() -
         f_pid.t_s, f_pid.x_m, 0.11, 60.0, 130.0
     )
     print(f"Case V at 0.11 Hz: UDE/PID periodic error {ratio:.3f}")
-    # then a sizeable fraction remains (notes: about 15 %), unlike the tuned case
+    # then a sizeable fraction remains (docs/paper.md#physics-checks: about 15 %), unlike the tuned case
     assert 0.05 < ratio < 0.3
 
 

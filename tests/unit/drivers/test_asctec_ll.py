@@ -1,6 +1,6 @@
 """AscTec LL scientific-interface codec: bytes in, values out.
 
-Every frame here is built independently from the documented layouts (protocols.md A.1-A.8) with
+Every frame here is built independently from the documented layouts (docs/protocols.md#asctec-ll) with
 struct.pack and the CRC written out from the AutoPilot manual's byte update, not with the codec's
 own encoders or table.
 """

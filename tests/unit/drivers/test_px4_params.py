@@ -38,7 +38,7 @@ def verdicts(values: dict[str, float], source: str = "companion", strict: bool =
 
 
 def test_offboard_custom_mode_is_main_6_in_bits_16_to_23() -> None:
-    # given the encoding PX4 uses (protocols.md C.3)
+    # given the encoding PX4 uses (docs/protocols.md#px4-modes)
     assert Px4Mode.OFFBOARD.custom_mode == 0x00060000
     assert Px4Mode.HOLD.custom_mode == (4 << 16) | (3 << 24)
     assert Px4Mode.LAND.custom_mode == (4 << 16) | (6 << 24)

@@ -1,6 +1,7 @@
 """The simulated PX4 vehicle's commander model: scripted timelines, time passed in (no sockets).
 
-Each test is one scenario of px4-offboard-observed.md / protocols.md C / PX4 Commander.cpp.
+Each test is one scenario of docs/px4.md#px4-v115-offboard-behaviour / docs/protocols.md#px4-offboard-over-mavlink /
+PX4 Commander.cpp.
 """
 
 from __future__ import annotations
@@ -128,7 +129,7 @@ def test_disarm_in_the_air_is_refused_unless_forced() -> None:
 
 
 def test_after_landing_the_vehicle_returns_to_offboard_and_refuses_to_arm_without_setpoints() -> None:
-    # given a flight in OFFBOARD that lands and stops streaming (px4-offboard-observed.md quirk 1)
+    # given a flight in OFFBOARD that lands and stops streaming (docs/px4.md#quirk-1-back-in-offboard-after-landing)
     c, t = flying_offboard()
     t_land = t + 1.0
     c.update(t_land, on_ground=True, sticks=CENTRED)
@@ -174,7 +175,7 @@ def test_offboard_loss_without_position_but_with_rc_degrades_to_altitude() -> No
 
 
 def test_offboard_loss_without_position_or_rc_descends_while_saying_posctl() -> None:
-    # px4-offboard-observed.md quirk 2 (COM_RCL_EXCEPT lets it arm without RC)
+    # docs/px4.md#quirk-2-offboard-loss-with-no-rc (COM_RCL_EXCEPT lets it arm without RC)
     c, t = flying_offboard(params={"COM_RCL_EXCEPT": 4}, rc_present=False)
     c.update(t + 1.1, on_ground=False, sticks=CENTRED)
     assert c.mode is Px4Mode.POSCTL and c.behaviour(t + 1.1) == DESCEND_B

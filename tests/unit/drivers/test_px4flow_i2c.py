@@ -27,7 +27,7 @@ from drivers.px4flow_i2c import (
 )
 from flightstack.core.types import FlowSample, RangeSample
 
-# Layouts written out field by field from protocols.md B.4 / PX4-Flow i2c_frame.h (not imported
+# Layouts written out field by field from docs/protocols.md#px4flow-i2c / PX4-Flow i2c_frame.h (not imported
 # from the module under test).
 FRAME_FIELDS = [
     ("frame_count", "H"), ("pixel_flow_x_sum", "h"), ("pixel_flow_y_sum", "h"), ("flow_comp_m_x", "h"),

@@ -39,7 +39,7 @@ class Profile:
     flow_gyro_noise_rad_s: float = 0.005
     flow_latency_s: float = 0.010
     flow_quality: int = 255
-    ground_quality: int = 0  # the lens is out of focus on the ground (protocols.md B.6)
+    ground_quality: int = 0  # the lens is out of focus on the ground (docs/protocols.md#px4flow-field-reports)
     sonar_rate_hz: float = 10.0
     sonar_noise_m: float = 0.005
     sonar_spike_prob: float = 0.01

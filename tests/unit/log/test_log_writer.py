@@ -21,7 +21,7 @@ import flightstack
 from flightstack.log.columns import EXTRA_COLUMNS, REQUIRED_COLUMNS, TRUTH_COLUMNS, log_columns
 from flightstack.log.writer import FlightLog, events_path, meta_path, sha256_file
 
-# The contract (issue 5, contracts.md), spelled out independently of the module.
+# The contract (issue 5, docs/contracts.md#flight-log), spelled out independently of the module.
 CONTRACT_REQUIRED = (
     "t_s, mode, x_ref_m, y_ref_m, z_ref_m, yaw_ref_rad, x_m, y_m, z_m, vx_m_s, vy_m_s, vz_m_s, "
     "roll_rad, pitch_rad, yaw_rad, roll_ref_rad, pitch_ref_rad, thrust_n, tau_roll_nm, tau_pitch_nm, "

@@ -14,7 +14,7 @@ from flightstack.core.errors import ConfigError
 from flightstack.report.cli import parse_window, report_main, write_report
 from flightstack.report.metrics import load_log, summary
 
-# contracts.md: "report --json: at least ..."
+# docs/contracts.md#json-outputs: "report --json: at least ..."
 CONTRACT_KEYS = {
     "rmse_m",
     "avme_m",
