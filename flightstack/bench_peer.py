@@ -206,7 +206,10 @@ def peer_nominal() -> Any:
         moment_coeff_nm_s2=qp["k_m"],
         rotor_speed_min_rad_s=float(qp["rotor_speed_min"]),
         rotor_speed_max_rad_s=float(qp["rotor_speed_max"]),
+        motor_tau_up_s=float(qp["tau_m"]),
+        motor_tau_down_s=float(qp["tau_m"]),
         g=9.81,
+        name="rotorpy_peer",
     )
 
 

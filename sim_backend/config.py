@@ -3,12 +3,15 @@
 Everything here is a frozen, validated dataclass; nothing changes during a flight. The plant that
 is simulated is the *true* vehicle, ``SimConfig.vehicle`` scaled by ``SimConfig.mismatch``, plus
 any payload; ``SimConfig.vehicle`` itself is the *nominal* model, the one the flight stack (and
-the simulated vehicle firmware in :mod:`sim_backend.vehicle_fc`) is told about. That split is the
-controller-nominal vs true mismatch the paper's UDE is meant to absorb (paper Sec. 1, "model
-uncertainties ... caused by aerodynamic effects, battery voltage dropping, and payload change").
+the simulated vehicle firmware in :mod:`sim_backend.vehicle_fc`) is told about: the stack's
+vehicle model (:mod:`flightstack.vehicle.model`) plus the plant-only terms (:data:`PLANT_TERMS`).
+That split is the controller-nominal vs true mismatch the paper's UDE is meant to absorb (paper
+Sec. 1, "model uncertainties ... caused by aerodynamic effects, battery voltage dropping, and
+payload change").
 
 Frames: world NED (z down, ground plane at z = 0), body FRD. Units SI, in the field names.
-Vehicle constants cite their public source beside each value (docs/simulator.md).
+Vehicle constants cite their public source beside each value (flightstack/vehicle/model.py for
+the model's, here for the plant-only ones; docs/vehicle.md).
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from typing import Any
 
 from flightstack.core.disturbances import DisturbanceSet
 from flightstack.core.errors import ConfigError
+from flightstack.vehicle.model import MODELS, VehicleModel
 from sim_backend.vehicle_fc import FcGains
 
 Vec3 = tuple[float, float, float]
@@ -66,25 +70,16 @@ def _vec3(obj: object, name: str) -> None:
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class VehicleParams:
-    """Rigid body, rotors and motors of a "+" quadrotor (paper layout, FRD).
+class VehicleParams(VehicleModel):
+    """A vehicle model (:class:`flightstack.vehicle.model.VehicleModel`: mass, inertia, rotors,
+    motors, "+" layout) plus what only the simulated plant needs: rotor inertia, drag and the
+    hard-landing threshold.
 
     Rotor 1 front (+x), 2 right (+y), 3 rear (-x), 4 left (-y); rotors 1 and 3 spin clockwise
     seen from above. Thrust per rotor ``f = h_F w^2``, drag torque ``h_M w^2`` (paper eq 1).
     """
 
-    mass_kg: float
-    arm_length_m: float
-    inertia_xx_kg_m2: float
-    inertia_yy_kg_m2: float
-    inertia_zz_kg_m2: float
-    thrust_coeff_n_s2: float  # h_F, N/(rad/s)^2
-    moment_coeff_nm_s2: float  # h_M, N m/(rad/s)^2
     rotor_inertia_kg_m2: float  # J, one rotor about its spin axis
-    motor_tau_up_s: float
-    motor_tau_down_s: float
-    rotor_speed_min_rad_s: float  # idle speed while armed
-    rotor_speed_max_rad_s: float
     rotor_drag_coeff: float  # N/((rad/s)(m/s)): force = -coeff * sum|w| * v_air in the rotor plane
     body_drag_xy_n_s2_m2: float = 0.5e-2  # RotorPy hummingbird_params.py c_Dx = c_Dy (parasitic, quadratic)
     body_drag_z_n_s2_m2: float = 1.0e-2  # RotorPy hummingbird_params.py c_Dz
@@ -105,6 +100,7 @@ class VehicleParams:
             "motor_tau_down_s",
             "rotor_speed_max_rad_s",
             "hard_landing_speed_m_s",
+            "g",
         )
         _non_negative(
             self,
@@ -120,6 +116,19 @@ class VehicleParams:
         # A physical rigid body satisfies the triangle inequality on its principal moments.
         if ixx + iyy < izz or iyy + izz < ixx or izz + ixx < iyy:
             raise ConfigError("principal moments violate the triangle inequality", "VehicleParams.inertia_*")
+        try:
+            VehicleModel._check(self)  # layout, name
+        except ConfigError as exc:
+            raise ConfigError(str(exc), f"VehicleParams.{exc.where}") from None
+
+    @classmethod
+    def from_model(cls, model: VehicleModel, **plant: Any) -> VehicleParams:
+        """The simulated vehicle of a model: its fields plus the plant-only ones in ``plant``."""
+        return cls(**{f.name: getattr(model, f.name) for f in fields(VehicleModel)}, **plant)
+
+    def model(self) -> VehicleModel:
+        """The vehicle model alone (what a flight stack is told)."""
+        return VehicleModel(**{f.name: getattr(self, f.name) for f in fields(VehicleModel)})
 
     def hover_rotor_speed_rad_s(self, g_m_s2: float = 9.80665) -> float:
         """Rotor speed at which four rotors carry ``mass_kg`` (nominal model)."""
@@ -134,72 +143,47 @@ class VehicleParams:
         return min(self.rotor_speed_max_rad_s, max(self.rotor_speed_min_rad_s, w))
 
 
-# RotorS (ethz-asl/rotors_simulator @ cd813b7, rotors_description/urdf/hummingbird.xacro, from
-# Wang et al., "Novel Dynamic Inversion Architecture Design for Quadrocopter Control").
-_ROTORS_KF = 8.54858e-06  # RotorS motor_constant, N/(rad/s)^2
-_ROTORS_MOMENT_ARM_M = 0.016  # RotorS moment_constant: yaw torque = 0.016 m x rotor thrust
-# RotorS rotor_inertia: box_inertia(x=radius 0.1, y=0.015, z=0.003, mass_rotor 0.009) about the
-# spin axis, m (x^2 + y^2) / 12 (without RotorS's x10 "rotor_velocity_slowdown_sim" hack).
+# Plant-only terms of the named models (the models themselves, with their sources, are in
+# flightstack/vehicle/model.py). RotorS: ethz-asl/rotors_simulator @ cd813b7,
+# rotors_description/urdf/hummingbird.xacro. RotorS rotor_inertia: box_inertia(x=radius 0.1,
+# y=0.015, z=0.003, mass_rotor 0.009) about the spin axis, m (x^2 + y^2) / 12 (without RotorS's
+# x10 "rotor_velocity_slowdown_sim" hack).
 _ROTORS_ROTOR_INERTIA = 0.009 * (0.1**2 + 0.015**2) / 12.0
+_ROTORS_ROTOR_DRAG = 8.06428e-05  # RotorS rotor_drag_coefficient
 
-VEHICLE_PROFILES: dict[str, VehicleParams] = {
-    "hummingbird": VehicleParams(
-        mass_kg=0.675,  # paper Sec. 5: AscTec Hummingbird, 675 g with sensors
-        arm_length_m=0.17,  # RotorS arm_length
-        inertia_xx_kg_m2=0.007,  # RotorS body_inertia ixx
-        inertia_yy_kg_m2=0.007,  # RotorS iyy
-        inertia_zz_kg_m2=0.012,  # RotorS izz
-        thrust_coeff_n_s2=_ROTORS_KF,  # RotorS motor_constant
-        moment_coeff_nm_s2=_ROTORS_MOMENT_ARM_M * _ROTORS_KF,  # RotorS moment_constant x motor_constant
-        rotor_inertia_kg_m2=_ROTORS_ROTOR_INERTIA,  # RotorS rotor box inertia (see above)
-        motor_tau_up_s=0.0125,  # RotorS time_constant_up
-        motor_tau_down_s=0.025,  # RotorS time_constant_down
-        rotor_speed_min_rad_s=1100.0
-        * 2.0
-        * math.pi
-        / 60.0,  # APSDK DIMC range 1100..8600 rpm (protocols.md A.11)
-        rotor_speed_max_rad_s=838.0,  # RotorS max_rot_velocity
-        rotor_drag_coeff=8.06428e-05,  # RotorS rotor_drag_coefficient
-        hard_landing_speed_m_s=1.0,
-    ),
-    # RotorPy rotorpy/vehicles/hummingbird_params.py (UNM thesis, IEEE 7991501). RotorPy mounts
-    # the rotors in an "x"; here they sit on the paper's "+" arms at the same 0.17 m.
-    "rotorpy": VehicleParams(
-        mass_kg=0.500,  # RotorPy mass
-        arm_length_m=0.17,  # RotorPy arm length
-        inertia_xx_kg_m2=3.65e-3,  # RotorPy Ixx
-        inertia_yy_kg_m2=3.68e-3,  # RotorPy Iyy
-        inertia_zz_kg_m2=7.03e-3,  # RotorPy Izz
-        thrust_coeff_n_s2=5.57e-06,  # RotorPy k_eta
-        moment_coeff_nm_s2=1.36e-07,  # RotorPy k_m
-        rotor_inertia_kg_m2=_ROTORS_ROTOR_INERTIA,  # RotorPy gives none: RotorS value
-        motor_tau_up_s=0.005,  # RotorPy tau_m (one constant for both directions)
-        motor_tau_down_s=0.005,  # RotorPy tau_m
-        rotor_speed_min_rad_s=0.0,  # RotorPy rotor_speed_min
-        rotor_speed_max_rad_s=1500.0,  # RotorPy rotor_speed_max
-        rotor_drag_coeff=1.19e-04,  # RotorPy k_d (rotor drag)
-        body_drag_xy_n_s2_m2=0.5e-2,  # RotorPy c_Dx, c_Dy
-        body_drag_z_n_s2_m2=1.0e-2,  # RotorPy c_Dz
-        hard_landing_speed_m_s=1.0,
-    ),
-    # Boucek & Flidr, "Explicit Interpolating Control of UAV", MMAR 2019 (doi 10.1109/MMAR.2019.8864719).
-    "boucek": VehicleParams(
-        mass_kg=0.5,  # Boucek m
-        arm_length_m=0.174,  # Boucek arm
-        inertia_xx_kg_m2=6.4e-3,  # Boucek Ix
-        inertia_yy_kg_m2=6.4e-3,  # Boucek Iy
-        inertia_zz_kg_m2=0.0125,  # Boucek Iz
-        thrust_coeff_n_s2=3.2032e-06,  # Boucek k_T
-        moment_coeff_nm_s2=1.33191e-07,  # Boucek k_tau
-        rotor_inertia_kg_m2=_ROTORS_ROTOR_INERTIA,  # not given: RotorS value
-        motor_tau_up_s=0.0125,  # not given: RotorS time_constant_up
-        motor_tau_down_s=0.025,  # not given: RotorS time_constant_down
-        rotor_speed_min_rad_s=2.0 * math.pi * 64.0 * 18.0 / 60.0,  # Boucek w_min = 2 pi 64 18 / 60
-        rotor_speed_max_rad_s=2.0 * math.pi * 64.0 * 200.0 / 60.0,  # Boucek w_max = 2 pi 64 200 / 60
-        rotor_drag_coeff=8.06428e-05,  # not given: RotorS rotor_drag_coefficient
-        hard_landing_speed_m_s=1.0,
-    ),
+#: per named model: rotor inertia, drag and hard-landing threshold of the simulated plant; a
+#: model with another name (a vehicle file) is simulated with the ``hummingbird`` entry
+PLANT_TERMS: dict[str, dict[str, float]] = {
+    "hummingbird": {
+        "rotor_inertia_kg_m2": _ROTORS_ROTOR_INERTIA,  # RotorS rotor box inertia (see above)
+        "rotor_drag_coeff": _ROTORS_ROTOR_DRAG,
+        "hard_landing_speed_m_s": 1.0,
+    },
+    # RotorPy rotorpy/vehicles/hummingbird_params.py
+    "rotorpy": {
+        "rotor_inertia_kg_m2": _ROTORS_ROTOR_INERTIA,  # RotorPy gives none: RotorS value
+        "rotor_drag_coeff": 1.19e-04,  # RotorPy k_d (rotor drag)
+        "body_drag_xy_n_s2_m2": 0.5e-2,  # RotorPy c_Dx, c_Dy
+        "body_drag_z_n_s2_m2": 1.0e-2,  # RotorPy c_Dz
+        "hard_landing_speed_m_s": 1.0,
+    },
+    "boucek": {
+        "rotor_inertia_kg_m2": _ROTORS_ROTOR_INERTIA,  # not given: RotorS value
+        "rotor_drag_coeff": _ROTORS_ROTOR_DRAG,  # not given: RotorS rotor_drag_coefficient
+        "hard_landing_speed_m_s": 1.0,
+    },
 }
+
+
+def sim_vehicle(model: VehicleModel) -> VehicleParams:
+    """The simulator's nominal vehicle for a model: the model plus its plant-only terms
+    (:data:`PLANT_TERMS` by the model's name, the ``hummingbird`` entry for any other name)."""
+    if isinstance(model, VehicleParams):
+        return model
+    return VehicleParams.from_model(model, **PLANT_TERMS.get(model.name, PLANT_TERMS["hummingbird"]))
+
+
+VEHICLE_PROFILES: dict[str, VehicleParams] = {name: sim_vehicle(m) for name, m in MODELS.items()}
 
 
 # ----------------------------------------------------------------------------- sensors
@@ -519,13 +503,14 @@ class SimConfig:
 
 
 def default_sim_config(
-    vehicle: str | VehicleParams = "hummingbird", sensors: str | SensorProfile = "default", **overrides: Any
+    vehicle: str | VehicleModel = "hummingbird", sensors: str | SensorProfile = "default", **overrides: Any
 ) -> SimConfig:
     """The shipped configuration: a named vehicle profile and sensor profile, default mismatch,
     battery, calm wind, textured well-lit floor, start on the ground at the origin.
 
     ``vehicle`` / ``sensors``: a profile name (:data:`VEHICLE_PROFILES`, :data:`SENSOR_PROFILES`)
-    or the object itself. ``overrides`` replace any other :class:`SimConfig` field, e.g.
+    or the object itself (a :class:`VehicleModel` gets its plant terms from :func:`sim_vehicle`).
+    ``overrides`` replace any other :class:`SimConfig` field, e.g.
     ``mismatch=Mismatch.none()``.
     """
     if isinstance(vehicle, str):
@@ -534,6 +519,7 @@ def default_sim_config(
                 f"unknown vehicle profile {vehicle!r}; one of {', '.join(VEHICLE_PROFILES)}", "vehicle"
             )
         vehicle = VEHICLE_PROFILES[vehicle]
+    vehicle = sim_vehicle(vehicle)
     if isinstance(sensors, str):
         if sensors not in SENSOR_PROFILES:
             raise ConfigError(

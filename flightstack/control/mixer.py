@@ -20,8 +20,8 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from flightstack.control.params import NominalVehicle
-from flightstack.core.errors import ControlInputError
+from flightstack.core.errors import ConfigError, ControlInputError
+from flightstack.vehicle.model import VehicleModel
 
 _sqrt = math.sqrt
 _isfinite = math.isfinite
@@ -43,8 +43,9 @@ class Mixer:
 
     Parameters
     ----------
-    vehicle : NominalVehicle
-        Arm length, thrust and moment coefficients and the rotor speed range.
+    vehicle : VehicleModel
+        Arm length, thrust and moment coefficients, the rotor speed range and the layout (this
+        mixer allocates for the "+" layout only).
     """
 
     __slots__ = (
@@ -61,7 +62,9 @@ class Mixer:
         "_wmax",
     )
 
-    def __init__(self, vehicle: NominalVehicle) -> None:
+    def __init__(self, vehicle: VehicleModel) -> None:
+        if vehicle.layout != "+":
+            raise ConfigError(f"the mixer allocates for the '+' layout, not {vehicle.layout!r}", "layout")
         self.vehicle = vehicle
         self._kf = vehicle.thrust_coeff_n_s2
         self._inv_kf = 1.0 / vehicle.thrust_coeff_n_s2

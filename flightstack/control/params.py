@@ -1,4 +1,5 @@
-"""Controller parameters and the nominal vehicle, as frozen validated data (SI, units in names).
+"""Controller parameters, as frozen validated data (SI, units in names), and their re-expression
+for a vehicle model (``params_for_vehicle``; the model itself is ``flightstack.vehicle``).
 
 Parameter sets (``PARAM_SETS``, ``get_params``):
 
@@ -30,6 +31,9 @@ Parameter sets (``PARAM_SETS``, ``get_params``):
     - limits: tilt 30 deg; thrust 1..20 N (full collective about 24 N: the rest is headroom for
       roll/pitch differential); torque roll/pitch 0.5625 N m (the paper: 0.225 N m is 40 % of the
       maximum), yaw 0.10 N m (about what the rotors give at hover without changing thrust).
+    - the vehicle: every set is designed for the Hummingbird model (``flightstack.vehicle``);
+      ``params_for_vehicle`` re-expresses its inertia- and mass-dependent gains and its thrust
+      and torque limits for another vehicle model (docs/vehicle.md).
     - PID gains (used when a loop is switched to ``"pid"``): the PID that the first-order UDE is
       (eq 46/47), so switching law does not change the nominal behaviour.
 
@@ -63,9 +67,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from flightstack.core.errors import ConfigError
-
-# Standard gravity [m/s^2]; the runtime uses the same value.
-G_STANDARD_M_S2 = 9.80665
+from flightstack.vehicle.model import G_STANDARD_M_S2 as G_STANDARD_M_S2  # re-exported
+from flightstack.vehicle.model import HUMMINGBIRD, VehicleModel
 
 UDE_FILTERS = ("first_order", "internal_model")
 LAWS = ("ude", "pid")
@@ -91,64 +94,11 @@ def _one_of(name: str, value: str, allowed: tuple[str, ...]) -> None:
 
 # ----------------------------------------------------------------------------- vehicle
 
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class NominalVehicle:
-    """What the controllers and the mixer assume about the vehicle (nominal, not the truth).
-
-    Rotor layout "+" (paper Fig 1): rotor 1 front, 2 right, 3 rear, 4 left; 1 and 3 clockwise.
-    """
-
-    mass_kg: float
-    inertia_xx_kg_m2: float
-    inertia_yy_kg_m2: float
-    inertia_zz_kg_m2: float
-    arm_length_m: float
-    thrust_coeff_n_s2: float  # rotor thrust = thrust_coeff * omega^2 [N per (rad/s)^2]
-    moment_coeff_nm_s2: float  # rotor drag torque = moment_coeff * omega^2 [N m per (rad/s)^2]
-    rotor_speed_min_rad_s: float
-    rotor_speed_max_rad_s: float
-    g: float = G_STANDARD_M_S2  # [m/s^2]
-
-    def __post_init__(self) -> None:
-        for f in (
-            "mass_kg",
-            "inertia_xx_kg_m2",
-            "inertia_yy_kg_m2",
-            "inertia_zz_kg_m2",
-            "arm_length_m",
-            "thrust_coeff_n_s2",
-            "moment_coeff_nm_s2",
-            "rotor_speed_max_rad_s",
-            "g",
-        ):
-            _positive(f, getattr(self, f))
-        _non_negative("rotor_speed_min_rad_s", self.rotor_speed_min_rad_s)
-        if not self.rotor_speed_min_rad_s < self.rotor_speed_max_rad_s:
-            raise ConfigError("must be below rotor_speed_max_rad_s", where="rotor_speed_min_rad_s")
-
-    @property
-    def max_thrust_n(self) -> float:
-        """Collective thrust with every rotor at its maximum speed [N]."""
-        return 4.0 * self.thrust_coeff_n_s2 * self.rotor_speed_max_rad_s**2
-
-
-# Mass: the paper (675 g with sensors, Sec 5.1.1). Everything else: RotorS hummingbird.xacro
-# (ethz-asl/rotors_simulator cd813b7, rotors_description/urdf/hummingbird.xacro):
-# arm 0.17 m, I 0.007/0.007/0.012 kg m^2, motor constant 8.54858e-06 N/(rad/s)^2, moment
-# constant 0.016 m (yaw torque = 0.016 x rotor thrust), rotor speed 0..838 rad/s.
-_ROTORS_KF_N_S2 = 8.54858e-06
-NOMINAL_HUMMINGBIRD = NominalVehicle(
-    mass_kg=0.675,
-    inertia_xx_kg_m2=0.007,
-    inertia_yy_kg_m2=0.007,
-    inertia_zz_kg_m2=0.012,
-    arm_length_m=0.17,
-    thrust_coeff_n_s2=_ROTORS_KF_N_S2,
-    moment_coeff_nm_s2=0.016 * _ROTORS_KF_N_S2,
-    rotor_speed_min_rad_s=0.0,
-    rotor_speed_max_rad_s=838.0,
-)
+#: the nominal vehicle the controllers and the mixer are told about is the one vehicle model
+#: (flightstack/vehicle/model.py); these names stay for the code and tests that import them here
+NominalVehicle = VehicleModel
+#: the Hummingbird the parameter sets were designed for (``flightstack.vehicle.HUMMINGBIRD``)
+NOMINAL_HUMMINGBIRD = HUMMINGBIRD
 
 
 # ----------------------------------------------------------------------------- per-axis laws
@@ -435,6 +385,59 @@ def get_params(name: str, overrides: dict[str, Any] | None = None) -> ControlPar
             raise ConfigError(f"parameter keys must be non-empty strings, got {key!r}")
         params = _replace(params, key, key.split("."), value)
     return params
+
+
+def params_for_vehicle(
+    params: ControlParams, vehicle: VehicleModel, designed_for: VehicleModel = HUMMINGBIRD
+) -> ControlParams:
+    """``params`` (designed for ``designed_for``, the Hummingbird for every shipped set) re-expressed
+    for ``vehicle``: what depends on the airframe scales with it, the loop shapes stay.
+
+    - roll, pitch, yaw: ``b`` (N m per rad/s^2, an inertia) and the PID gains by the inertia
+      ratio of the axis;
+    - z: ``b`` (kg) and the PID gains by the mass ratio;
+    - x, y (rad of tilt per m/s^2) and the tilt limit: unchanged;
+    - thrust limits by the ratio of full collective thrust (``4 k_f w_max^2``), roll and pitch
+      torque limits by that of ``l k_f w_max^2``, the yaw torque limit by that of
+      ``k_M w_max^2`` (what one rotor can give about each axis).
+
+    On ``designed_for`` itself every ratio is exactly 1 and ``params`` is returned unchanged.
+    """
+
+    def ratio(f: Any) -> float:
+        return float(f(vehicle) / f(designed_for))
+
+    r_inertia = (
+        ratio(lambda v: v.inertia_xx_kg_m2),
+        ratio(lambda v: v.inertia_yy_kg_m2),
+        ratio(lambda v: v.inertia_zz_kg_m2),
+    )
+    r_mass = ratio(lambda v: v.mass_kg)
+    r_thrust = ratio(lambda v: v.max_thrust_n)
+    r_tau_rp = ratio(lambda v: v.arm_length_m * v.thrust_coeff_n_s2 * v.rotor_speed_max_rad_s**2)
+    r_tau_yaw = ratio(lambda v: v.moment_coeff_nm_s2 * v.rotor_speed_max_rad_s**2)
+    if all(r == 1.0 for r in (*r_inertia, r_mass, r_thrust, r_tau_rp, r_tau_yaw)):
+        return params
+
+    def scaled(ax: AxisParams, f: float) -> AxisParams:
+        pid = ax.pid
+        return AxisParams(
+            ude=dataclasses.replace(ax.ude, b=ax.ude.b * f),
+            pid=dataclasses.replace(pid, kp=pid.kp * f, ki=pid.ki * f, kd=pid.kd * f),
+        )
+
+    return dataclasses.replace(
+        params,
+        roll=scaled(params.roll, r_inertia[0]),
+        pitch=scaled(params.pitch, r_inertia[1]),
+        yaw=scaled(params.yaw, r_inertia[2]),
+        z=scaled(params.z, r_mass),
+        thrust_min_n=params.thrust_min_n * r_thrust,
+        thrust_max_n=params.thrust_max_n * r_thrust,
+        tau_roll_max_nm=params.tau_roll_max_nm * r_tau_rp,
+        tau_pitch_max_nm=params.tau_pitch_max_nm * r_tau_rp,
+        tau_yaw_max_nm=params.tau_yaw_max_nm * r_tau_yaw,
+    )
 
 
 _register_tuned()

@@ -41,7 +41,6 @@ from flightstack.mission.spec import (
     RC_POLICIES,
     SEGMENT_KINDS,
     SENSOR_PROFILES,
-    VEHICLES,
     AttitudeLimits,
     AxisLimits,
     CircleSegment,
@@ -79,6 +78,8 @@ from flightstack.mission.trajectory import (
     ground_contact_time,
 )
 from flightstack.mission.yamlsafe import Mapping, Value, key_lines, read_document
+from flightstack.vehicle.file import vehicle_from_value
+from flightstack.vehicle.model import VehicleModel
 
 __all__ = ["load_mission", "parse_mission", "MissionSpec", "nominal_trajectory", "KEYS", "SEGMENT_KEYS"]
 
@@ -1118,6 +1119,15 @@ def _estimator(v: Value | None) -> EstimatorSpec:
     )
 
 
+# ============================================================================ the vehicle
+
+
+def _vehicle(v: Value | None, root: Value) -> VehicleModel:
+    """``vehicle:``: a named model, a vehicle file (relative to the mission file) or inline
+    values (``flightstack/vehicle/file.py``; docs/vehicle.md)."""
+    return vehicle_from_value(v, Path(root.src.name).parent)
+
+
 # ============================================================================ the mission
 
 
@@ -1143,11 +1153,13 @@ def parse_mission(root: Value) -> MissionSpec:
     flight_end = ground_contact_time(traj)
     disturbances = _disturbances(m.get("disturbances"), flight_end)
     seed_v = m.get("seed")
+    vehicle = _vehicle(m.get("vehicle"), root)
     try:
         return MissionSpec(
             name=name,
             description=description,
-            vehicle=_opt_str(m, "vehicle", "hummingbird", VEHICLES),
+            vehicle=vehicle.name,
+            vehicle_model=vehicle,
             sensors=_opt_str(m, "sensors", "default", SENSOR_PROFILES),
             controller=_controller(m.get("controller")),
             estimator=_estimator(m.get("estimator")),

@@ -23,11 +23,12 @@ from types import MappingProxyType
 from flightstack.core.disturbances import Disturbance
 from flightstack.core.errors import ConfigError
 from flightstack.mission import limits as L
+from flightstack.vehicle.model import MODELS, VehicleModel
 
 Vec3 = tuple[float, float, float]
 Window = tuple[float, float]
 
-VEHICLES = ("hummingbird", "rotorpy", "boucek")
+VEHICLES = tuple(MODELS)  # the named vehicle models ("hummingbird", "rotorpy", "boucek")
 SENSOR_PROFILES = ("default", "ideal")
 RC_POLICIES = ("required", "optional")  # the top-level ``rc:`` key
 LOOP_CONTROLLERS = ("ude", "pid")
@@ -680,6 +681,9 @@ class MissionSpec:
     name: str
     description: str = ""
     vehicle: str = "hummingbird"
+    #: the nominal vehicle model (``vehicle:`` key: a named model, a vehicle file or inline
+    #: values); None: the named model ``vehicle``
+    vehicle_model: VehicleModel | None = None
     sensors: str = "default"
     controller: ControllerSpec = field(default_factory=ControllerSpec)
     estimator: EstimatorSpec = field(default_factory=EstimatorSpec)
@@ -697,7 +701,10 @@ class MissionSpec:
     locations: tuple[tuple[str, int], ...] = field(default=(), compare=False, repr=False)
 
     def __post_init__(self) -> None:
-        if self.vehicle not in VEHICLES:
+        if self.vehicle_model is not None:
+            if not isinstance(self.vehicle_model, VehicleModel) or self.vehicle_model.name != self.vehicle:
+                raise ConfigError("vehicle_model must be a VehicleModel named vehicle", where="MissionSpec")
+        elif self.vehicle not in VEHICLES:
             raise ConfigError(f"vehicle must be one of {', '.join(VEHICLES)}", where="MissionSpec")
         if self.rc not in RC_POLICIES:
             raise ConfigError(f"rc must be one of {', '.join(RC_POLICIES)}", where="MissionSpec")

@@ -15,6 +15,7 @@ from flightstack.core.disturbances import DisturbanceSet
 from flightstack.core.errors import ConfigError
 from flightstack.core.types import CommandLevel
 from flightstack.runtime.backends import BackendUri
+from flightstack.vehicle.model import HUMMINGBIRD, VehicleModel, named_model
 
 G_M_S2 = 9.80665
 FORCE_POINTS = ("force_x", "force_y", "force_z")
@@ -27,34 +28,21 @@ BACKEND_KIND = {
 IMU_TIMEOUT_S = {"sim": 0.1, "px4": 0.2, "asctec": 0.25, "px4dds": 0.2}
 
 
-def nominal_vehicle(spec: Any) -> Any:
-    """The controllers' nominal model: the vehicle profile as published (not the true plant)."""
-    from flightstack.control.params import NominalVehicle
-    from sim_backend.config import VEHICLE_PROFILES
-
-    if spec.vehicle not in VEHICLE_PROFILES:
-        raise ConfigError(
-            f"unknown vehicle {spec.vehicle!r}; one of {', '.join(VEHICLE_PROFILES)}", "vehicle"
-        )
-    v = VEHICLE_PROFILES[spec.vehicle]
-    return NominalVehicle(
-        mass_kg=v.mass_kg,
-        inertia_xx_kg_m2=v.inertia_xx_kg_m2,
-        inertia_yy_kg_m2=v.inertia_yy_kg_m2,
-        inertia_zz_kg_m2=v.inertia_zz_kg_m2,
-        arm_length_m=v.arm_length_m,
-        thrust_coeff_n_s2=v.thrust_coeff_n_s2,
-        moment_coeff_nm_s2=v.moment_coeff_nm_s2,
-        rotor_speed_min_rad_s=v.rotor_speed_min_rad_s,
-        rotor_speed_max_rad_s=v.rotor_speed_max_rad_s,
-    )
+def nominal_vehicle(spec: Any) -> VehicleModel:
+    """The mission's nominal vehicle model (its ``vehicle:`` key: a named model, a vehicle file
+    or inline values), what control, the mixer, the estimator and every backend are told.
+    Never read from ``sim_backend``: on hardware the simulator is not imported at all."""
+    model = getattr(spec, "vehicle_model", None)
+    return model if model is not None else named_model(spec.vehicle)
 
 
 def sim_config(spec: Any) -> Any:
-    """SimConfig for the mission's vehicle, sensors and ``sim:`` section."""
+    """SimConfig for the mission's vehicle, sensors and ``sim:`` section: the simulator's nominal
+    vehicle is the mission's vehicle model (plus the plant-only terms), the true one that times
+    the mismatch (``SimConfig.true_vehicle``)."""
     from sim_backend import config as sc
 
-    cfg = sc.default_sim_config(spec.vehicle, spec.sensors)
+    cfg = sc.default_sim_config(sc.sim_vehicle(nominal_vehicle(spec)), spec.sensors)
     s = spec.sim
     kw: dict[str, Any] = {}
     if s.mismatch is not None:
@@ -134,7 +122,7 @@ class Components:
     def __init__(self, spec: Any, uri: BackendUri, *, rc: str | None = None) -> None:
         from flightstack.control.attitude import AttitudeController
         from flightstack.control.mixer import Mixer
-        from flightstack.control.params import get_params
+        from flightstack.control.params import get_params, params_for_vehicle
         from flightstack.control.position import PositionController
         from flightstack.estimation.estimator import make_estimator
         from flightstack.mission.runner import MissionRunner
@@ -164,10 +152,12 @@ class Components:
                 )
             },
         )
-        self.params = params
         self.vehicle = nominal_vehicle(spec)
+        # the set's inertia/mass-dependent gains and its limits for this vehicle (unchanged on
+        # the Hummingbird every set is designed for)
+        self.params = params = params_for_vehicle(params, self.vehicle)
         self.mass_kg = self.vehicle.mass_kg
-        self.hover_thrust_n = self.mass_kg * G_M_S2
+        self.hover_thrust_n = self.mass_kg * self.vehicle.g
         self.position = PositionController(params, self.vehicle, 1.0 / POSITION_RATE_HZ)
         self.attitude = AttitudeController(params, self.vehicle, 1.0 / ATTITUDE_RATE_HZ)
         self.mixer = Mixer(self.vehicle)
@@ -310,9 +300,10 @@ def open_backend(
             tuple(FaultWindow.from_spec(f) for f in spec.faults if f.name != "loop_freeze"),
         )
         return b
+    vehicle = nominal_vehicle(spec)
     if uri.kind == "px4dds":
-        return open_px4dds_backend(uri, nominal_vehicle(spec))
-    return open_hardware_backend(uri, nominal_vehicle(spec).mass_kg, signing_key=signing_key)
+        return open_px4dds_backend(uri, vehicle)
+    return open_hardware_backend(uri, vehicle.mass_kg, signing_key=signing_key, vehicle=vehicle)
 
 
 def open_px4dds_backend(uri: BackendUri, vehicle: Any) -> Any:
@@ -340,15 +331,20 @@ def open_px4dds_backend(uri: BackendUri, vehicle: Any) -> Any:
     )
 
 
-def open_hardware_backend(uri: BackendUri, mass_kg: float, *, signing_key: bytes | None = None) -> Any:
-    """PX4 or AscTec backend for ``uri``; ``mass_kg`` is the nominal mass (thrust scaling).
+def open_hardware_backend(
+    uri: BackendUri,
+    mass_kg: float,
+    *,
+    signing_key: bytes | None = None,
+    vehicle: VehicleModel | None = None,
+) -> Any:
+    """PX4 or AscTec backend for ``uri``; ``mass_kg`` is the nominal mass (thrust scaling) and
+    ``vehicle`` the nominal model (PX4 DDS's newton map; default: the Hummingbird model).
     ``signing_key`` (32 bytes): the PX4 backend's pymavlink link to the vehicle (router and
     watchdog) signs everything it sends, re-signs MAVSDK's frames and accepts only signed ones
     (MAVSDK 4.x itself cannot sign); the AscTec serial protocol has no signing (ignored)."""
     if uri.kind == "px4dds":  # DDS has no MAVLink signing (its parameter reads are read-only)
-        from flightstack.control.params import NOMINAL_HUMMINGBIRD
-
-        return open_px4dds_backend(uri, NOMINAL_HUMMINGBIRD)
+        return open_px4dds_backend(uri, vehicle if vehicle is not None else HUMMINGBIRD)
     if uri.kind == "px4":
         from drivers.px4_backend import Px4Backend
 
@@ -380,9 +376,8 @@ def open_backend_for_probe(uri: BackendUri, *, signing_key: bytes | None = None)
 
         level = CommandLevel.ATTITUDE if uri.target == "attitude" else CommandLevel.MOTOR
         return SimBackend(default_sim_config(), seed=0, command_level=level)
-    from flightstack.control.params import NOMINAL_HUMMINGBIRD
-
-    return open_hardware_backend(uri, NOMINAL_HUMMINGBIRD.mass_kg, signing_key=signing_key)
+    # probe commands nothing: the Hummingbird model's mass only sets the (unused) thrust scale
+    return open_hardware_backend(uri, HUMMINGBIRD.mass_kg, signing_key=signing_key)
 
 
 def open_flow_source(

@@ -32,10 +32,11 @@ def test_rotor_numbering_follows_eq2() -> None:
 
 
 def test_round_trip_without_saturation() -> None:
-    # given random demands well inside the rotor range
+    # given random demands well inside the rotor range (from 4 N: every rotor stays above the
+    # 1100 rpm idle floor, 0.11 N, with the largest roll and yaw demands)
     rng = np.random.default_rng(2)
     for f, tr, tp, ty in zip(
-        rng.uniform(3.0, 15.0, 500),
+        rng.uniform(4.0, 15.0, 500),
         rng.uniform(-0.15, 0.15, 500),
         rng.uniform(-0.15, 0.15, 500),
         rng.uniform(-0.02, 0.02, 500),
