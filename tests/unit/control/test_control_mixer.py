@@ -84,7 +84,8 @@ def test_roll_and_pitch_beyond_the_range_keep_their_ratio() -> None:
     assert out.tau_roll_nm / out.tau_pitch_nm == pytest.approx(2.0, rel=1e-9)
     assert out.tau_yaw_nm == pytest.approx(0.0, abs=1e-9)
     w = out.rotor_speed_rad_s
-    assert max(w) == pytest.approx(V.rotor_speed_max_rad_s) and min(w) == pytest.approx(0.0, abs=1e-6)
+    assert max(w) == pytest.approx(V.rotor_speed_max_rad_s)
+    assert min(w) == pytest.approx(V.rotor_speed_min_rad_s, abs=1e-6)  # the idle floor
 
 
 @pytest.mark.parametrize("slot", range(4))
