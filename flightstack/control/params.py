@@ -391,15 +391,17 @@ def params_for_vehicle(
     params: ControlParams, vehicle: VehicleModel, designed_for: VehicleModel = HUMMINGBIRD
 ) -> ControlParams:
     """``params`` (designed for ``designed_for``, the Hummingbird for every shipped set) re-expressed
-    for ``vehicle``: what depends on the airframe scales with it, the loop shapes stay.
+    for ``vehicle`` so that each loop commands the same accelerations: its shape (lambda, k, T
+    and the ratio of ``b`` to the plant's own input gain, eq 42) stays the one designed.
 
-    - roll, pitch, yaw: ``b`` (N m per rad/s^2, an inertia) and the PID gains by the inertia
-      ratio of the axis;
-    - z: ``b`` (kg) and the PID gains by the mass ratio;
+    - roll, pitch, yaw: ``b`` (N m per rad/s^2, an inertia), the PID gains and the torque limit
+      scale with the axis's inertia ratio (the same angular accelerations);
+    - z: ``b`` (kg), the PID gains and both thrust limits with the mass ratio (the same vertical
+      accelerations);
     - x, y (rad of tilt per m/s^2) and the tilt limit: unchanged;
-    - thrust limits by the ratio of full collective thrust (``4 k_f w_max^2``), roll and pitch
-      torque limits by that of ``l k_f w_max^2``, the yaw torque limit by that of
-      ``k_M w_max^2`` (what one rotor can give about each axis).
+    - each limit is kept within what the rotors give in the same proportion as on
+      ``designed_for``: thrust by full collective ``4 k_f w_max^2``, roll and pitch torque by
+      ``l k_f w_max^2``, yaw torque by ``k_M w_max^2``.
 
     On ``designed_for`` itself every ratio is exactly 1 and ``params`` is returned unchanged.
     """
@@ -407,16 +409,15 @@ def params_for_vehicle(
     def ratio(f: Any) -> float:
         return float(f(vehicle) / f(designed_for))
 
-    r_inertia = (
-        ratio(lambda v: v.inertia_xx_kg_m2),
-        ratio(lambda v: v.inertia_yy_kg_m2),
-        ratio(lambda v: v.inertia_zz_kg_m2),
-    )
+    r_ixx = ratio(lambda v: v.inertia_xx_kg_m2)
+    r_iyy = ratio(lambda v: v.inertia_yy_kg_m2)
+    r_izz = ratio(lambda v: v.inertia_zz_kg_m2)
     r_mass = ratio(lambda v: v.mass_kg)
-    r_thrust = ratio(lambda v: v.max_thrust_n)
-    r_tau_rp = ratio(lambda v: v.arm_length_m * v.thrust_coeff_n_s2 * v.rotor_speed_max_rad_s**2)
-    r_tau_yaw = ratio(lambda v: v.moment_coeff_nm_s2 * v.rotor_speed_max_rad_s**2)
-    if all(r == 1.0 for r in (*r_inertia, r_mass, r_thrust, r_tau_rp, r_tau_yaw)):
+    # what the rotors can give, relative to the design vehicle
+    c_thrust = ratio(lambda v: v.max_thrust_n)
+    c_tau_rp = ratio(lambda v: v.arm_length_m * v.thrust_coeff_n_s2 * v.rotor_speed_max_rad_s**2)
+    c_tau_yaw = ratio(lambda v: v.moment_coeff_nm_s2 * v.rotor_speed_max_rad_s**2)
+    if all(r == 1.0 for r in (r_ixx, r_iyy, r_izz, r_mass, c_thrust, c_tau_rp, c_tau_yaw)):
         return params
 
     def scaled(ax: AxisParams, f: float) -> AxisParams:
@@ -426,17 +427,18 @@ def params_for_vehicle(
             pid=dataclasses.replace(pid, kp=pid.kp * f, ki=pid.ki * f, kd=pid.kd * f),
         )
 
+    thrust_max = params.thrust_max_n * min(r_mass, c_thrust)
     return dataclasses.replace(
         params,
-        roll=scaled(params.roll, r_inertia[0]),
-        pitch=scaled(params.pitch, r_inertia[1]),
-        yaw=scaled(params.yaw, r_inertia[2]),
+        roll=scaled(params.roll, r_ixx),
+        pitch=scaled(params.pitch, r_iyy),
+        yaw=scaled(params.yaw, r_izz),
         z=scaled(params.z, r_mass),
-        thrust_min_n=params.thrust_min_n * r_thrust,
-        thrust_max_n=params.thrust_max_n * r_thrust,
-        tau_roll_max_nm=params.tau_roll_max_nm * r_tau_rp,
-        tau_pitch_max_nm=params.tau_pitch_max_nm * r_tau_rp,
-        tau_yaw_max_nm=params.tau_yaw_max_nm * r_tau_yaw,
+        thrust_min_n=min(params.thrust_min_n * r_mass, 0.5 * thrust_max),
+        thrust_max_n=thrust_max,
+        tau_roll_max_nm=params.tau_roll_max_nm * min(r_ixx, c_tau_rp),
+        tau_pitch_max_nm=params.tau_pitch_max_nm * min(r_iyy, c_tau_rp),
+        tau_yaw_max_nm=params.tau_yaw_max_nm * min(r_izz, c_tau_yaw),
     )
 
 

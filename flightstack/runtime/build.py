@@ -15,9 +15,9 @@ from flightstack.core.disturbances import DisturbanceSet
 from flightstack.core.errors import ConfigError
 from flightstack.core.types import CommandLevel
 from flightstack.runtime.backends import BackendUri
-from flightstack.vehicle.model import HUMMINGBIRD, VehicleModel, named_model
+from flightstack.vehicle.model import G_STANDARD_M_S2, HUMMINGBIRD, VehicleModel, named_model
 
-G_M_S2 = 9.80665
+G_M_S2 = G_STANDARD_M_S2
 FORCE_POINTS = ("force_x", "force_y", "force_z")
 BACKEND_KIND = {
     "sim": "sim",

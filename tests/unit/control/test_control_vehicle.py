@@ -31,19 +31,22 @@ def test_inertia_mass_and_rotor_changes_scale_what_depends_on_them() -> None:
         inertia_zz_kg_m2=0.018,  # x1.5
         mass_kg=1.35,  # x2
         thrust_coeff_n_s2=2.0 * HUMMINGBIRD.thrust_coeff_n_s2,  # full thrust x2
-        arm_length_m=0.255,  # x1.5: roll/pitch torque x3 with the doubled k_f
+        arm_length_m=0.255,  # x1.5: roll/pitch torque the rotors give x3
     )
     q = params_for_vehicle(p, v)
+    # the same accelerations: gains and limits with inertia (per axis) and mass
     assert q.roll.ude.b == pytest.approx(2.0 * p.roll.ude.b)
     assert q.roll.pid.kp == pytest.approx(2.0 * p.roll.pid.kp)
-    assert q.pitch.ude.b == p.pitch.ude.b  # I_yy unchanged
+    assert q.tau_roll_max_nm == pytest.approx(2.0 * p.tau_roll_max_nm)
+    assert (q.pitch, q.tau_pitch_max_nm) == (p.pitch, p.tau_pitch_max_nm)  # I_yy unchanged
     assert q.yaw.ude.b == pytest.approx(1.5 * p.yaw.ude.b)
     assert q.z.ude.b == pytest.approx(2.0 * p.z.ude.b) and q.z.pid.ki == pytest.approx(2.0 * p.z.pid.ki)
-    assert (q.x, q.y, q.max_tilt_rad) == (p.x, p.y, p.max_tilt_rad)  # rad of tilt per m/s^2
     assert (q.thrust_min_n, q.thrust_max_n) == pytest.approx((2.0 * p.thrust_min_n, 2.0 * p.thrust_max_n))
-    assert q.tau_roll_max_nm == pytest.approx(3.0 * p.tau_roll_max_nm)
-    # the yaw moment coefficient is unchanged, so is what one rotor gives about z
+    assert (q.x, q.y, q.max_tilt_rad) == (p.x, p.y, p.max_tilt_rad)  # rad of tilt per m/s^2
+    # but no limit beyond what the rotors give: k_M and w_max unchanged, so yaw torque stays
     assert q.tau_yaw_max_nm == p.tau_yaw_max_nm
+    weak = dataclasses.replace(v, thrust_coeff_n_s2=1.5 * HUMMINGBIRD.thrust_coeff_n_s2)  # x1.5 < x2
+    assert params_for_vehicle(p, weak).thrust_max_n == pytest.approx(1.5 * p.thrust_max_n)
 
 
 def test_the_limits_stay_inside_what_every_named_model_can_give() -> None:
