@@ -207,7 +207,7 @@ class SensorProfile:
     ``(1 + flow_noise_height_gain_per_m d)`` x ``(1 + flow_noise_quality_gain (1 - q / 255))``
     (d: distance along the optical axis, q: quality), see
     :func:`sim_backend.sensors.flow_noise_sigma_rad_s`.
-    Quality follows the firmware's block-match count (protocols.md B.1), see
+    Quality follows the firmware's block-match count (docs/protocols.md#px4flow-quality), see
     :func:`sim_backend.sensors.flow_match_probability`.
 
     Sonar: measures the distance along its axis (body z), ``h / cos(tilt)``, like the flow's d;

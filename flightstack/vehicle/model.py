@@ -19,7 +19,8 @@ Its readers (docs/vehicle.md has the table):
 
 Pure data: no I/O (``flightstack.vehicle.file`` reads vehicle files). SI units, FRD body.
 
-Named models (:data:`MODELS`), each constant with its public source:
+Named models (:data:`MODELS`), each constant with its public source (docs/vehicle.md#sources has
+them in full, docs/vehicle.md#fields what each field is):
 
 ``hummingbird`` (the paper's vehicle, the default)
     Mass 0.675 kg: the paper (AscTec Hummingbird with its sensors, Sec 5.1.1). Everything else

@@ -47,7 +47,6 @@ PENDING: set[str] = {
     "flightstack/estimation/estimator.py",
     "flightstack/estimation/params.py",
     "sim_backend/asctec_vehicle.py",
-    "sim_backend/config.py",
     "sim_backend/mavlink_vehicle.py",
 }
 
