@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Callable
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
@@ -363,232 +364,200 @@ def _period_checks(v: Value, speed_m_s: float, accel_m_s2: float, what: str) -> 
         )
 
 
-def _segment(v: Value, fence: Geofence) -> tuple[Segment, Value]:
-    """One list item of ``segments`` -> (segment, the Value to blame for whole-flight errors)."""
-    if v.is_scalar:
-        kind = v.string(SEGMENT_KINDS)
-        body: Value | None = None
-        if kind not in ("hover", "land"):
-            raise v.error(
-                f"'{kind}' needs options (e.g. '- {kind}: {{...}}'); only hover and land have defaults"
-            )
-    else:
-        item = v.mapping(SEGMENT_KINDS, "one segment kind")
-        if len(item.values) != 1:
-            raise v.error(
-                f"each segment item has exactly one kind ({', '.join(SEGMENT_KINDS)}), "
-                f"got {len(item.values)}: {', '.join(item.values)}"
-            )
-        kind, body = next(iter(item.values.items()))
-        if body.is_null:
-            if kind not in ("hover", "land"):
-                raise body.error(f"'{kind}' needs options; only hover and land have defaults")
-            body = None
-    line = (body or v).line
-    if body is None:
-        return (HoverSegment(line=line) if kind == "hover" else LandSegment(line=line)), v
-    m = body.mapping(SEGMENT_KEYS[kind], f"{kind} options")
-    name = _name(m)
-    if kind == "takeoff":
-        z = _z(m, fence, required=True)
-        assert z is not None
-        return TakeoffSegment(
-            name=name,
-            line=line,
-            z_m=z,
-            climb_speed_m_s=_speed(m, "climb_speed_m_s", L.DEFAULT_CLIMB_SPEED_M_S, L.MAX_CLIMB_SPEED_M_S),
-            accel_m_s2=_accel(m),
-        ), body
-    if kind == "hover":
-        return HoverSegment(
-            name=name,
-            line=line,
-            duration_s=_num(
-                m, "duration_s", 1.0, lo=0.0, lo_open=True, hi=L.MAX_MISSION_DURATION_S, unit="s"
-            ),
-            yaw_rad=_heading(m),
-        ), body
-    if kind == "step":
-        sx = _opt_num(m, "x_m", None, lo=-L.MAX_FENCE_EXTENT_M, hi=L.MAX_FENCE_EXTENT_M, unit="m")
-        sy = _opt_num(m, "y_m", None, lo=-L.MAX_FENCE_EXTENT_M, hi=L.MAX_FENCE_EXTENT_M, unit="m")
-        sz = _z(m, fence, required=False)
-        if sx is None and sy is None and sz is None:
-            raise body.error("a step needs at least one of x_m, y_m, z_m/altitude_m")
-        sxv, syv = m.get("x_m"), m.get("y_m")
-        if sxv is not None or syv is not None:
-            _check_xy(
-                sxv or m.require("y_m"), sx if sx is not None else 0.0, sy if sy is not None else 0.0, fence
-            )
-        return StepSegment(
-            name=name,
-            line=line,
-            x_m=sx,
-            y_m=sy,
-            z_m=sz,
-            hold_s=m.require("hold_s", "how long to hold the step [s]").number(
-                lo=0.0, lo_open=True, hi=L.MAX_MISSION_DURATION_S, unit="s"
-            ),
-        ), body
-    if kind == "turn":
-        tv = m.require("turn_deg", "the relative heading change [deg], positive clockwise from above")
-        turn = tv.number(lo=-360.0, hi=360.0, unit="deg")
-        if turn == 0.0:
-            raise tv.error("a turn of 0 deg does nothing (use hover to wait)")
-        return TurnSegment(
-            name=name,
-            line=line,
-            turn_rad=math.radians(turn),
-            yaw_rate_rad_s=math.radians(
-                _num(
-                    m,
-                    "yaw_rate_deg_s",
-                    L.DEFAULT_TURN_RATE_DEG_S,
-                    lo=0.0,
-                    lo_open=True,
-                    hi=L.MAX_YAW_RATE_DEG_S,
-                    unit="deg/s",
-                )
-            ),
-        ), body
-    if kind == "goto":
-        x = _opt_num(m, "x_m", None, lo=-L.MAX_FENCE_EXTENT_M, hi=L.MAX_FENCE_EXTENT_M, unit="m")
-        y = _opt_num(m, "y_m", None, lo=-L.MAX_FENCE_EXTENT_M, hi=L.MAX_FENCE_EXTENT_M, unit="m")
-        z = _z(m, fence, required=False)
-        yaw = _heading(m)
-        if x is None and y is None and z is None and yaw is None:
-            raise body.error("goto needs at least one of x_m, y_m, z_m/altitude_m, yaw_deg")
-        # With one coordinate given the other is only known in flight; (x, 0) and (0, y) inside
-        # the fence are necessary, and the whole-trajectory check below has the final word.
-        xv, yv = m.get("x_m"), m.get("y_m")
-        if xv is not None or yv is not None:
-            _check_xy(xv or m.require("y_m"), x if x is not None else 0.0, y if y is not None else 0.0, fence)
-        how = m.exclusive("speed_m_s", "duration_s")
-        speed = _speed(m, "speed_m_s", L.DEFAULT_SPEED_M_S) if how != "duration_s" else None
-        dur = (
-            _opt_num(m, "duration_s", None, lo=0.0, lo_open=True, hi=L.MAX_MISSION_DURATION_S, unit="s")
-            if how == "duration_s"
-            else None
+def _takeoff(m: Mapping, body: Value, name: str, line: int, fence: Geofence) -> Segment:
+    z = _z(m, fence, required=True)
+    assert z is not None
+    return TakeoffSegment(
+        name=name,
+        line=line,
+        z_m=z,
+        climb_speed_m_s=_speed(m, "climb_speed_m_s", L.DEFAULT_CLIMB_SPEED_M_S, L.MAX_CLIMB_SPEED_M_S),
+        accel_m_s2=_accel(m),
+    )
+
+
+def _hover(m: Mapping, body: Value, name: str, line: int, fence: Geofence) -> Segment:
+    return HoverSegment(
+        name=name,
+        line=line,
+        duration_s=_num(m, "duration_s", 1.0, lo=0.0, lo_open=True, hi=L.MAX_MISSION_DURATION_S, unit="s"),
+        yaw_rad=_heading(m),
+    )
+
+
+def _step(m: Mapping, body: Value, name: str, line: int, fence: Geofence) -> Segment:
+    sx = _opt_num(m, "x_m", None, lo=-L.MAX_FENCE_EXTENT_M, hi=L.MAX_FENCE_EXTENT_M, unit="m")
+    sy = _opt_num(m, "y_m", None, lo=-L.MAX_FENCE_EXTENT_M, hi=L.MAX_FENCE_EXTENT_M, unit="m")
+    sz = _z(m, fence, required=False)
+    if sx is None and sy is None and sz is None:
+        raise body.error("a step needs at least one of x_m, y_m, z_m/altitude_m")
+    sxv, syv = m.get("x_m"), m.get("y_m")
+    if sxv is not None or syv is not None:
+        x, y = sx if sx is not None else 0.0, sy if sy is not None else 0.0
+        _check_xy(sxv or m.require("y_m"), x, y, fence)
+    return StepSegment(
+        name=name,
+        line=line,
+        x_m=sx,
+        y_m=sy,
+        z_m=sz,
+        hold_s=m.require("hold_s", "how long to hold the step [s]").number(
+            lo=0.0, lo_open=True, hi=L.MAX_MISSION_DURATION_S, unit="s"
+        ),
+    )
+
+
+def _turn(m: Mapping, body: Value, name: str, line: int, fence: Geofence) -> Segment:
+    tv = m.require("turn_deg", "the relative heading change [deg], positive clockwise from above")
+    turn = tv.number(lo=-360.0, hi=360.0, unit="deg")
+    if turn == 0.0:
+        raise tv.error("a turn of 0 deg does nothing (use hover to wait)")
+    rate = _num(m, "yaw_rate_deg_s", L.DEFAULT_TURN_RATE_DEG_S, lo=0.0, lo_open=True, hi=L.MAX_YAW_RATE_DEG_S,
+                unit="deg/s")
+    return TurnSegment(name=name, line=line, turn_rad=math.radians(turn), yaw_rate_rad_s=math.radians(rate))
+
+
+def _goto(m: Mapping, body: Value, name: str, line: int, fence: Geofence) -> Segment:
+    x = _opt_num(m, "x_m", None, lo=-L.MAX_FENCE_EXTENT_M, hi=L.MAX_FENCE_EXTENT_M, unit="m")
+    y = _opt_num(m, "y_m", None, lo=-L.MAX_FENCE_EXTENT_M, hi=L.MAX_FENCE_EXTENT_M, unit="m")
+    z = _z(m, fence, required=False)
+    yaw = _heading(m)
+    if x is None and y is None and z is None and yaw is None:
+        raise body.error("goto needs at least one of x_m, y_m, z_m/altitude_m, yaw_deg")
+    # With one coordinate given the other is only known in flight; (x, 0) and (0, y) inside
+    # the fence are necessary, and the whole-trajectory check has the final word.
+    xv, yv = m.get("x_m"), m.get("y_m")
+    if xv is not None or yv is not None:
+        _check_xy(xv or m.require("y_m"), x if x is not None else 0.0, y if y is not None else 0.0, fence)
+    how = m.exclusive("speed_m_s", "duration_s")
+    speed = _speed(m, "speed_m_s", L.DEFAULT_SPEED_M_S) if how != "duration_s" else None
+    dur = (
+        _opt_num(m, "duration_s", None, lo=0.0, lo_open=True, hi=L.MAX_MISSION_DURATION_S, unit="s")
+        if how == "duration_s"
+        else None
+    )
+    return GotoSegment(
+        name=name,
+        line=line,
+        x_m=x,
+        y_m=y,
+        z_m=z,
+        speed_m_s=speed,
+        duration_s=dur,
+        yaw_rad=yaw,
+        accel_m_s2=_accel(m),
+    )
+
+
+def _waypoints(m: Mapping, body: Value, name: str, line: int, fence: Geofence) -> Segment:
+    points = m.require("points", "a list of {x_m, y_m, altitude_m}").sequence(min_len=1, max_len=MAX_LIST)
+    return WaypointsSegment(
+        name=name,
+        line=line,
+        points=tuple(_point(p, fence, allow_yaw=True) for p in points),
+        speed_m_s=_speed(m, "speed_m_s", L.DEFAULT_SPEED_M_S),
+        dwell_s=_num(m, "dwell_s", 0.0, lo=0.0, hi=600.0, unit="s"),
+        accel_m_s2=_accel(m),
+    )
+
+
+def _line(m: Mapping, body: Value, name: str, line: int, fence: Geofence) -> Segment:
+    start = _point(m.require("start", "{x_m, y_m, altitude_m}"), fence, allow_yaw=False)
+    end = _point(m.require("end", "{x_m, y_m, altitude_m}"), fence, allow_yaw=False)
+    return LineSegment(
+        name=name,
+        line=line,
+        start=start,
+        end=end,
+        speed_m_s=_speed(m, "speed_m_s", L.DEFAULT_SPEED_M_S),
+        approach_speed_m_s=_speed(m, "approach_speed_m_s", L.DEFAULT_SPEED_M_S),
+        yaw_rad=_heading(m),
+        accel_m_s2=_accel(m),
+    )
+
+
+def _circle_inside(fence: Geofence, cx: float, cy: float, r: float) -> bool:
+    """A circle of radius ``r`` around (cx, cy) stays inside the fence, less its margin."""
+    mg = L.GEOFENCE_MARGIN_M
+    if fence.radius_m is not None:
+        return math.hypot(cx, cy) + r <= fence.radius_m - mg
+    return (
+        fence.x_min_m + mg <= cx - r
+        and cx + r <= fence.x_max_m - mg
+        and fence.y_min_m + mg <= cy - r
+        and cy + r <= fence.y_max_m - mg
+    )
+
+
+def _circle(m: Mapping, body: Value, name: str, line: int, fence: Geofence) -> Segment:
+    cx, cy = _centre(m, fence)
+    dv = m.require("diameter_m")
+    d = dv.number(lo=0.0, lo_open=True, hi=2.0 * L.MAX_FENCE_EXTENT_M, unit="m")
+    pv = m.require("period_s")
+    period = pv.number(lo=0.0, lo_open=True, hi=L.MAX_MISSION_DURATION_S, unit="s")
+    r = 0.5 * d
+    w = 2.0 * math.pi / period
+    _period_checks(pv, w * r, w * w * r, f"a {d:g} m circle")
+    if not _circle_inside(fence, cx, cy, r):
+        raise dv.error(
+            f"a {d:g} m circle around ({cx:g}, {cy:g}) m leaves the geofence "
+            f"(less its {L.GEOFENCE_MARGIN_M:g} m margin)"
         )
-        return GotoSegment(
-            name=name,
-            line=line,
-            x_m=x,
-            y_m=y,
-            z_m=z,
-            speed_m_s=speed,
-            duration_s=dur,
-            yaw_rad=yaw,
-            accel_m_s2=_accel(m),
-        ), body
-    if kind == "waypoints":
-        pts = tuple(
-            _point(p, fence, allow_yaw=True)
-            for p in m.require("points", "a list of {x_m, y_m, altitude_m}").sequence(
-                min_len=1, max_len=MAX_LIST
+    return CircleSegment(
+        name=name,
+        line=line,
+        centre_x_m=cx,
+        centre_y_m=cy,
+        z_m=_z(m, fence, required=False),
+        diameter_m=d,
+        period_s=period,
+        laps=_num(m, "laps", 1.0, lo=0.0, lo_open=True, hi=L.MAX_LAPS),
+        direction=_opt_str(m, "direction", "ccw", DIRECTIONS),
+        start_angle_rad=_deg(m, "start_angle_deg"),
+        yaw_rad=_heading(m),
+        approach_speed_m_s=_speed(m, "approach_speed_m_s", L.DEFAULT_SPEED_M_S),
+        accel_m_s2=_accel(m),
+    )
+
+
+def _figure_eight(m: Mapping, body: Value, name: str, line: int, fence: Geofence) -> Segment:
+    cx, cy = _centre(m, fence)
+    lv = m.require("length_m")
+    length = lv.number(lo=0.0, lo_open=True, hi=2.0 * L.MAX_FENCE_EXTENT_M, unit="m")
+    width = _num(m, "width_m", 0.5 * length, lo=0.0, lo_open=True, hi=2.0 * L.MAX_FENCE_EXTENT_M, unit="m")
+    axis = _deg(m, "axis_deg") or 0.0
+    pv = m.require("period_s")
+    period = pv.number(lo=0.0, lo_open=True, hi=L.MAX_MISSION_DURATION_S, unit="s")
+    z = _z(m, fence, required=False)
+    curve = FigureEightCurve(cx, cy, 0.0, length, width, axis)
+    w = 2.0 * math.pi / period
+    what = f"a {length:g} m x {width:g} m figure eight"
+    _period_checks(pv, curve.max_tangent() * w, curve.max_curvature_accel() * w * w, what)
+    for i in range(360):
+        px, py, *_ = curve.at(2.0 * math.pi * i / 360)
+        if not fence.contains(px, py, 0.0, L.GEOFENCE_MARGIN_M):
+            raise lv.error(
+                f"the figure eight reaches ({px:.2f}, {py:.2f}) m, outside the geofence "
+                f"(less its {L.GEOFENCE_MARGIN_M:g} m margin)"
             )
-        )
-        return WaypointsSegment(
-            name=name,
-            line=line,
-            points=pts,
-            speed_m_s=_speed(m, "speed_m_s", L.DEFAULT_SPEED_M_S),
-            dwell_s=_num(m, "dwell_s", 0.0, lo=0.0, hi=600.0, unit="s"),
-            accel_m_s2=_accel(m),
-        ), body
-    if kind == "line":
-        start = _point(m.require("start", "{x_m, y_m, altitude_m}"), fence, allow_yaw=False)
-        end = _point(m.require("end", "{x_m, y_m, altitude_m}"), fence, allow_yaw=False)
-        return LineSegment(
-            name=name,
-            line=line,
-            start=start,
-            end=end,
-            speed_m_s=_speed(m, "speed_m_s", L.DEFAULT_SPEED_M_S),
-            approach_speed_m_s=_speed(m, "approach_speed_m_s", L.DEFAULT_SPEED_M_S),
-            yaw_rad=_heading(m),
-            accel_m_s2=_accel(m),
-        ), body
-    if kind == "circle":
-        cx, cy = _centre(m, fence)
-        dv = m.require("diameter_m")
-        d = dv.number(lo=0.0, lo_open=True, hi=2.0 * L.MAX_FENCE_EXTENT_M, unit="m")
-        pv = m.require("period_s")
-        period = pv.number(lo=0.0, lo_open=True, hi=L.MAX_MISSION_DURATION_S, unit="s")
-        r = 0.5 * d
-        w = 2.0 * math.pi / period
-        _period_checks(pv, w * r, w * w * r, f"a {d:g} m circle")
-        mg = L.GEOFENCE_MARGIN_M
-        inside = (
-            math.hypot(cx, cy) + r <= fence.radius_m - mg
-            if fence.radius_m is not None
-            else (
-                fence.x_min_m + mg <= cx - r
-                and cx + r <= fence.x_max_m - mg
-                and fence.y_min_m + mg <= cy - r
-                and cy + r <= fence.y_max_m - mg
-            )
-        )
-        if not inside:
-            raise dv.error(
-                f"a {d:g} m circle around ({cx:g}, {cy:g}) m leaves the geofence (less its {mg:g} m margin)"
-            )
-        return CircleSegment(
-            name=name,
-            line=line,
-            centre_x_m=cx,
-            centre_y_m=cy,
-            z_m=_z(m, fence, required=False),
-            diameter_m=d,
-            period_s=period,
-            laps=_num(m, "laps", 1.0, lo=0.0, lo_open=True, hi=L.MAX_LAPS),
-            direction=_opt_str(m, "direction", "ccw", DIRECTIONS),
-            start_angle_rad=_deg(m, "start_angle_deg"),
-            yaw_rad=_heading(m),
-            approach_speed_m_s=_speed(m, "approach_speed_m_s", L.DEFAULT_SPEED_M_S),
-            accel_m_s2=_accel(m),
-        ), body
-    if kind == "figure_eight":
-        cx, cy = _centre(m, fence)
-        lv = m.require("length_m")
-        length = lv.number(lo=0.0, lo_open=True, hi=2.0 * L.MAX_FENCE_EXTENT_M, unit="m")
-        width = _num(
-            m, "width_m", 0.5 * length, lo=0.0, lo_open=True, hi=2.0 * L.MAX_FENCE_EXTENT_M, unit="m"
-        )
-        axis = _deg(m, "axis_deg") or 0.0
-        pv = m.require("period_s")
-        period = pv.number(lo=0.0, lo_open=True, hi=L.MAX_MISSION_DURATION_S, unit="s")
-        z = _z(m, fence, required=False)
-        curve = FigureEightCurve(cx, cy, 0.0, length, width, axis)
-        w = 2.0 * math.pi / period
-        _period_checks(
-            pv,
-            curve.max_tangent() * w,
-            curve.max_curvature_accel() * w * w,
-            f"a {length:g} m x {width:g} m figure eight",
-        )
-        for i in range(360):
-            px, py, *_ = curve.at(2.0 * math.pi * i / 360)
-            if not fence.contains(px, py, 0.0, L.GEOFENCE_MARGIN_M):
-                raise lv.error(
-                    f"the figure eight reaches ({px:.2f}, {py:.2f}) m, outside the geofence "
-                    f"(less its {L.GEOFENCE_MARGIN_M:g} m margin)"
-                )
-        return FigureEightSegment(
-            name=name,
-            line=line,
-            centre_x_m=cx,
-            centre_y_m=cy,
-            z_m=z,
-            length_m=length,
-            width_m=width,
-            axis_rad=axis,
-            period_s=period,
-            laps=_num(m, "laps", 1.0, lo=0.0, lo_open=True, hi=L.MAX_LAPS),
-            yaw_rad=_heading(m),
-            approach_speed_m_s=_speed(m, "approach_speed_m_s", L.DEFAULT_SPEED_M_S),
-            accel_m_s2=_accel(m),
-        ), body
-    # land
+    return FigureEightSegment(
+        name=name,
+        line=line,
+        centre_x_m=cx,
+        centre_y_m=cy,
+        z_m=z,
+        length_m=length,
+        width_m=width,
+        axis_rad=axis,
+        period_s=period,
+        laps=_num(m, "laps", 1.0, lo=0.0, lo_open=True, hi=L.MAX_LAPS),
+        yaw_rad=_heading(m),
+        approach_speed_m_s=_speed(m, "approach_speed_m_s", L.DEFAULT_SPEED_M_S),
+        accel_m_s2=_accel(m),
+    )
+
+
+def _land(m: Mapping, body: Value, name: str, line: int, fence: Geofence) -> Segment:
     return LandSegment(
         name=name,
         line=line,
@@ -598,7 +567,60 @@ def _segment(v: Value, fence: Geofence) -> tuple[Segment, Value]:
         accel_m_s2=_accel(m),
         touchdown_thrust_frac=_num(m, "touchdown_thrust_frac", L.TOUCHDOWN_THRUST_FRAC, lo=0.1, hi=0.95),
         touchdown_dwell_s=_num(m, "touchdown_dwell_s", L.TOUCHDOWN_DWELL_S, lo=0.1, hi=5.0, unit="s"),
-    ), body
+    )
+
+
+# One reader a segment kind: (options mapping, its Value, name, line, fence) -> segment. A new kind
+# adds its keys to SEGMENT_KEYS, its reader here, its dataclass in spec.py and its pieces in
+# trajectory.py.
+SegmentReader = Callable[[Mapping, Value, str, int, Geofence], Segment]
+SEGMENT_READERS: dict[str, SegmentReader] = {
+    "takeoff": _takeoff,
+    "hover": _hover,
+    "goto": _goto,
+    "step": _step,
+    "turn": _turn,
+    "waypoints": _waypoints,
+    "line": _line,
+    "circle": _circle,
+    "figure_eight": _figure_eight,
+    "land": _land,
+}
+_DEFAULTS_ONLY = ("hover", "land")  # the kinds that may stand without options
+
+
+def _segment_kind(v: Value) -> tuple[str, Value | None]:
+    """One list item of ``segments`` -> (its kind, its options or None for a bare kind)."""
+    if v.is_scalar:
+        kind = v.string(SEGMENT_KINDS)
+        if kind not in _DEFAULTS_ONLY:
+            raise v.error(
+                f"'{kind}' needs options (e.g. '- {kind}: {{...}}'); only hover and land have defaults"
+            )
+        return kind, None
+    item = v.mapping(SEGMENT_KINDS, "one segment kind")
+    if len(item.values) != 1:
+        raise v.error(
+            f"each segment item has exactly one kind ({', '.join(SEGMENT_KINDS)}), "
+            f"got {len(item.values)}: {', '.join(item.values)}"
+        )
+    kind, body = next(iter(item.values.items()))
+    if body.is_null:
+        if kind not in _DEFAULTS_ONLY:
+            raise body.error(f"'{kind}' needs options; only hover and land have defaults")
+        return kind, None
+    return kind, body
+
+
+def _segment(v: Value, fence: Geofence) -> tuple[Segment, Value]:
+    """One list item of ``segments`` -> (segment, the Value to blame for whole-flight errors)."""
+    kind, body = _segment_kind(v)
+    line = (body or v).line
+    if body is None:
+        return (HoverSegment(line=line) if kind == "hover" else LandSegment(line=line)), v
+    m = body.mapping(SEGMENT_KEYS[kind], f"{kind} options")
+    name = _name(m)
+    return SEGMENT_READERS[kind](m, body, name, line, fence), body
 
 
 def _segments(v: Value, fence: Geofence) -> tuple[tuple[Segment, ...], list[Value]]:
