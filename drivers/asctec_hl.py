@@ -49,10 +49,10 @@ from drivers.asctec_ll import (
     ParserStats,
     _sat16,
     crc16,
-    wrap_pi,
 )
 from drivers.crc import crc16_asctec as crc16_fast
 from flightstack.core.errors import ConfigError
+from flightstack.core.rotation import wrap_pi_upper
 
 HOST_PREAMBLE = b"a*>"
 DEVICE_PREAMBLE = b"\xff\x09"
@@ -236,7 +236,7 @@ def decode_imu(payload: bytes) -> HlImu:
         timestamp_us=ts,
         roll_rad=ar * a,
         pitch_rad=-ap * a,
-        yaw_rad=wrap_pi(-ayaw * a),
+        yaw_rad=wrap_pi_upper(-ayaw * a),
         rate_x_rad_s=wr * w,
         rate_y_rad_s=-wp * w,
         rate_z_rad_s=-wy * w,

@@ -37,6 +37,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from flightstack.core.errors import ConfigError
+from flightstack.core.rotation import wrap_pi, wrap_pi_upper
 
 G_M_S2 = 9.80665
 
@@ -156,14 +157,6 @@ ANGVEL_LSB_DEG_S = 0.0154
 ACC_LSB_G = 1e-4  # -10000..+10000 = -1 g..+1 g
 
 _DEG = math.pi / 180.0
-
-
-def wrap_pi(a: float) -> float:
-    """Wrap an angle to (-pi, pi]."""
-    a = math.fmod(a + math.pi, 2.0 * math.pi)
-    if a <= 0.0:
-        a += 2.0 * math.pi
-    return a - math.pi
 
 
 def _i16(v: int) -> int:
@@ -306,7 +299,7 @@ def decode_imu_calcdata(payload: bytes) -> ImuCalcData:
     return ImuCalcData(
         roll_rad=f[1] * a,
         pitch_rad=f[0] * a,
-        yaw_rad=wrap_pi(f[2] * a),
+        yaw_rad=wrap_pi_upper(f[2] * a),
         rate_x_rad_s=f[4] * w,
         rate_y_rad_s=f[3] * w,
         rate_z_rad_s=f[5] * w,
@@ -315,7 +308,7 @@ def decode_imu_calcdata(payload: bytes) -> ImuCalcData:
         acc_z_m_s2=f[8] * g,
         height_m=f[22] * 1e-3,
         dheight_m_s=f[23] * 1e-3,
-        mag_heading_rad=wrap_pi(f[18] * a),
+        mag_heading_rad=wrap_pi_upper(f[18] * a),
     )
 
 

@@ -77,6 +77,7 @@ from flightstack.core.errors import (
     LinkLost,
     PreArmCheckFailed,
 )
+from flightstack.core.rotation import wrap_pi
 from flightstack.core.types import (
     AttitudeThrustCommand,
     BatterySample,
@@ -119,10 +120,6 @@ FALLBACK_CHAINS: dict[str, tuple[Px4Mode, ...]] = {
 def _result_name(result: int) -> str:
     enum = mavlink2.enums["MAV_RESULT"].get(result)
     return enum.name.removeprefix("MAV_RESULT_") if enum is not None else f"MAV_RESULT({result})"
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def _mavsdk_log(level: LogLevel, message: str, file: str | None, line: int) -> bool:
@@ -857,7 +854,7 @@ class Px4Backend:
         k = self.rate_gain_1_s
         p = k * (cmd.roll_rad - imu.roll_rad)
         q = k * (cmd.pitch_rad - imu.pitch_rad)
-        r = k * _wrap(cmd.yaw_rad - imu.yaw_rad) + (cmd.yaw_rate_rad_s or 0.0)
+        r = k * wrap_pi(cmd.yaw_rad - imu.yaw_rad) + (cmd.yaw_rate_rad_s or 0.0)
         return AttitudeRate(p * RAD_TO_DEG, q * RAD_TO_DEG, r * RAD_TO_DEG, norm)
 
     def _update_hover(self, norm: float) -> None:

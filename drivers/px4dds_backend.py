@@ -46,6 +46,7 @@ from drivers.px4_params import Px4Mode
 from drivers.px4dds_alloc import TorqueMap, param_names, rotors_from_params
 from flightstack.core.bus import Latest
 from flightstack.core.errors import BackendError, BackendUnreachable, CommandRejected, ConfigError, LinkLost
+from flightstack.core.rotation import quat_to_euler
 from flightstack.core.types import (
     AttitudeThrustCommand,
     BatterySample,
@@ -102,14 +103,6 @@ _M: Any = m  # the generated message classes, for constructing (their array fiel
 PARAMS = ("COM_OF_LOSS_T", "COM_OBL_RC_ACT", "MPC_THR_HOVER")
 #: above this COM_OF_LOSS_T PX4 flies a stale torque too long when the whole companion dies
 MAX_OF_LOSS_T_S = 0.5
-
-
-def _euler(q: Any) -> tuple[float, float, float]:
-    w, x, y, z = (float(v) for v in q)
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
 
 
 def read_params_mavlink(url: str, names: tuple[str, ...], timeout_s: float = 8.0) -> dict[str, float]:
@@ -307,7 +300,7 @@ class Px4DdsBackend:
             self._status, self._status_s = s, now
             self._on_status(s, now)
         elif name == "vehicle_attitude":
-            self._att = _euler(s.q)
+            self._att = quat_to_euler(*(float(v) for v in s.q))
             self._publish_imu(now)
         elif name == "vehicle_angular_velocity":
             self._rates, self._rates_src = (float(s.xyz[0]), float(s.xyz[1]), float(s.xyz[2])), name
@@ -318,7 +311,7 @@ class Px4DdsBackend:
                 if all(math.isfinite(float(v)) for v in av):
                     self._rates, self._rates_src = (float(av[0]), float(av[1]), float(av[2])), name
             if self._att is None and all(math.isfinite(float(v)) for v in s.q):
-                self._att = _euler(s.q)
+                self._att = quat_to_euler(*(float(v) for v in s.q))
             self._publish_imu(now)
         elif name == "sensor_combined":
             a = s.accelerometer_m_s2

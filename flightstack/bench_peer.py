@@ -41,6 +41,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from flightstack.core.rotation import quat_to_euler
+
 try:  # numpy is a core dependency; RotorPy is optional
     import numpy as np
 except ImportError:  # pragma: no cover
@@ -218,20 +220,12 @@ def _to_ned(v: Any) -> tuple[float, float, float]:
 
 
 def _euler_ned(q: Any) -> tuple[float, float, float]:
-    """Euler ZYX (roll, pitch, yaw) of ``R_ned_frd = P R P`` from RotorPy's ``[i, j, k, w]``."""
+    """Euler ZYX (roll, pitch, yaw) of ``R_ned_frd = P R P`` from RotorPy's ``[i, j, k, w]``.
+
+    ``P = diag(1, -1, -1)`` maps FLU/ENU-style axes to FRD/NED; ``P R P`` is the rotation of the
+    quaternion ``(w, x, -y, -z)``."""
     x, y, z, w = (float(c) for c in q)
-    # R (FLU body -> z-up world) rows needed: R[1,0], R[0,0], R[2,0], R[2,1], R[2,2]
-    r00 = 1.0 - 2.0 * (y * y + z * z)
-    r10 = 2.0 * (x * y + z * w)
-    r20 = 2.0 * (x * z - y * w)
-    r21 = 2.0 * (y * z + x * w)
-    r22 = 1.0 - 2.0 * (x * x + y * y)
-    # P R P: entries (i, j) times P_i P_j
-    n00, n10, n20, n21, n22 = r00, -r10, -r20, r21, r22
-    roll = math.atan2(n21, n22)
-    pitch = -math.asin(max(-1.0, min(1.0, n20)))
-    yaw = math.atan2(n10, n00)
-    return roll, pitch, yaw
+    return quat_to_euler(w, x, -y, -z)
 
 
 def _reference(flat: dict[str, Any]) -> Any:

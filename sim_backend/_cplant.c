@@ -218,19 +218,6 @@ static inline double pmax(double a, double b) { return b > a ? b : a; }
 static inline double pmin4(double a, double b, double c, double d) { return pmin(pmin(pmin(a, b), c), d); }
 static inline double pmax4(double a, double b, double c, double d) { return pmax(pmax(pmax(a, b), c), d); }
 
-/* Python's float modulo (result has the sign of the divisor), as CPython's float_rem. */
-static inline double pmod(double vx, double wx)
-{
-    double mod = fmod(vx, wx);
-    if (mod != 0.0) {
-        if ((wx < 0.0) != (mod < 0.0))
-            mod += wx;
-    } else {
-        mod = copysign(0.0, wx);
-    }
-    return mod;
-}
-
 typedef struct {
     double *S, *P, *FP, *FS, *D, *NRM, *OUT;
     int64_t *I;
@@ -258,7 +245,7 @@ static inline void quat_to_euler(double qw, double qx, double qy, double qz, dou
 {
     *roll = atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy));
     double s = 2.0 * (qw * qy - qz * qx);
-    s = pmin(1.0, pmax(-1.0, s));
+    s = s > 1.0 ? 1.0 : (s < -1.0 ? -1.0 : s); /* NaN stays NaN, as rotation.quat_to_euler */
     *pitch = asin(s);
     *yaw = atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz));
 }
@@ -274,7 +261,21 @@ static inline void euler_to_quat(double roll, double pitch, double yaw, double q
     q[3] = cr * cp * sy - sr * sp * cy;
 }
 
-static inline double wrap_pi(double a) { return pmod(a + PI, 2.0 * PI) - PI; }
+/* flightstack/core/rotation.py wrap_pi: [-pi, pi), exact (in-range angles unchanged; fmod is exact
+ * and the one correction step is exact by Sterbenz's lemma); NaN and +-inf give NaN. */
+static inline double wrap_pi(double a)
+{
+    if (a >= -PI && a < PI)
+        return a;
+    if (!isfinite(a))
+        return NAN;
+    double r = fmod(a, 2.0 * PI);
+    if (r >= PI)
+        return r - 2.0 * PI;
+    if (r < -PI)
+        return r + 2.0 * PI;
+    return r;
+}
 
 typedef struct {
     double mass, fn, fe, fd, wn, we, wd;

@@ -69,6 +69,7 @@ import numpy as np
 from drivers import asctec_hl as hl
 from drivers import asctec_ll as ll
 from flightstack.core.errors import ConfigError
+from flightstack.core.rotation import wrap_pi
 from flightstack.core.types import FlowSample, ImuSample, RangeSample
 from sim_backend.config import SimConfig, default_sim_config
 from sim_backend.link_flood import FloodSpec, SerialFlood
@@ -188,10 +189,6 @@ def _imu_fields(imu: ImuSample, tr: Any) -> dict[str, float]:
         "height_m": -tr.pos_ned_m[2],
         "dheight_m_s": -tr.vel_ned_m_s[2],
     }
-
-
-def _wrap(a: float) -> float:
-    return ll.wrap_pi(a)
 
 
 class _FlowLink:
@@ -1025,10 +1022,10 @@ class AsctecVehicle:
         yaw_meas = self._imu.yaw_rad if self._imu is not None else self._yaw_sp
         # the LL integrates the yaw-rate stick into a heading, held near the measured yaw (anti-windup)
         sp = self._yaw_sp + yaw_rate * dt
-        err = _wrap(sp - yaw_meas)
+        err = wrap_pi(sp - yaw_meas)
         if abs(err) > 0.5:
             sp = yaw_meas + math.copysign(0.5, err)
-        self._yaw_sp = _wrap(sp)
+        self._yaw_sp = wrap_pi(sp)
         thrust_n = self._thrust_cmd_to_n(eff.thrust)
         self._last_thrust_n = thrust_n
         self.sim.command_attitude(roll, pitch, self._yaw_sp, thrust_n, yaw_rate_rad_s=yaw_rate)

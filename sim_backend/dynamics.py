@@ -43,6 +43,12 @@ import math
 
 import numpy as np
 
+# the rotation helpers live in flightstack.core.rotation (one copy, mirrored in _cplant.c);
+# re-exported here for code that imports them from the plant
+from flightstack.core.rotation import euler_to_quat as euler_to_quat
+from flightstack.core.rotation import quat_to_dcm as quat_to_dcm
+from flightstack.core.rotation import quat_to_euler as quat_to_euler
+from flightstack.core.rotation import wrap_pi as wrap_pi
 from sim_backend.layout import (
     NX,
     P_ARM,
@@ -90,51 +96,6 @@ LIPO_OCV_TABLE = (
 )
 _OCV_SOC = np.array([p[0] for p in LIPO_OCV_TABLE])
 _OCV_V = np.array([p[1] for p in LIPO_OCV_TABLE])
-
-
-def quat_to_dcm(
-    qw: float, qx: float, qy: float, qz: float
-) -> tuple[float, float, float, float, float, float, float, float, float]:
-    """Rotation matrix R (FRD -> NED) of a unit quaternion, row-major (r00, r01, ..., r22)."""
-    ww, xx, yy, zz = qw * qw, qx * qx, qy * qy, qz * qz
-    return (
-        ww + xx - yy - zz,
-        2.0 * (qx * qy - qw * qz),
-        2.0 * (qx * qz + qw * qy),
-        2.0 * (qx * qy + qw * qz),
-        ww - xx + yy - zz,
-        2.0 * (qy * qz - qw * qx),
-        2.0 * (qx * qz - qw * qy),
-        2.0 * (qy * qz + qw * qx),
-        ww - xx - yy + zz,
-    )
-
-
-def quat_to_euler(qw: float, qx: float, qy: float, qz: float) -> tuple[float, float, float]:
-    """ZYX Euler angles (roll, pitch, yaw) of ``q_ned_frd``, rad."""
-    roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
-    s = 2.0 * (qw * qy - qz * qx)
-    s = min(1.0, max(-1.0, s))
-    pitch = math.asin(s)
-    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-    return roll, pitch, yaw
-
-
-def euler_to_quat(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    """``q_ned_frd`` of ZYX Euler angles."""
-    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
-    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
-    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
-    return (
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    )
-
-
-def wrap_pi(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def derivatives(

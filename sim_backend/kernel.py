@@ -26,14 +26,8 @@ import math
 
 import numpy as np
 
-from sim_backend.dynamics import (
-    battery_update,
-    derivatives,
-    euler_to_quat,
-    quat_to_dcm,
-    quat_to_euler,
-    rk4_step,
-)
+from flightstack.core.rotation import euler_to_quat, quat_to_dcm, quat_to_euler
+from sim_backend.dynamics import battery_update, derivatives, rk4_step
 from sim_backend.layout import (
     I_ARMED,
     I_FAULT_MOTOR,

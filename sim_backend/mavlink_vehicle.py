@@ -69,6 +69,7 @@ from drivers.px4_params import (
 )
 from drivers.px4_watchdog import mavlink2, open_mavlink
 from flightstack.core.errors import BackendUnreachable, ConfigError
+from flightstack.core.rotation import euler_to_quat, quat_to_euler, unit_quat, wrap_pi
 from sim_backend.process import run_with_signals
 from sim_backend.start_switch import DEFAULT_CHANNEL as DEFAULT_START_SWITCH_CHANNEL
 from sim_backend.start_switch import SwitchFile, check_channel
@@ -545,34 +546,6 @@ class Px4Commander:
 # ----------------------------------------------------------------------------- vehicle-side control
 
 
-def euler_from_quat(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
-    """ZYX Euler angles (roll, pitch, yaw) [rad] of the NED->FRD quaternion [w, x, y, z]."""
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    if not n > 1e-9 or not math.isfinite(n):
-        raise ValueError("quaternion is zero or not finite")
-    w, x, y, z = w / n, x / n, y / n, z / n
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
-
-
-def quat_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    )
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
 def _clamp(v: float, lo: float, hi: float) -> float:
     return lo if v < lo else hi if v > hi else v
 
@@ -698,7 +671,7 @@ class ModeController:
         yaw_rate = 0.0
         if behaviour in (ALTCTL_B, POSCTL_B, STAB_B) and abs(s_yaw) > STICK_DEADBAND:
             yaw_rate = s_yaw * MAN_YAW_RATE_MAX_RAD_S
-            self.yaw_sp = _wrap(self.yaw_sp + yaw_rate * dt_s)
+            self.yaw_sp = wrap_pi(self.yaw_sp + yaw_rate * dt_s)
         yaw = self.yaw_sp
         if behaviour == STAB_B:
             thr = s_thr
@@ -1043,7 +1016,7 @@ class MavlinkVehicle:
                 p, q, r = sp.rates_frd_rad_s
                 sp.roll_rad = _clamp(sp.roll_rad + p * dt, -TILT_MAX_RAD, TILT_MAX_RAD)
                 sp.pitch_rad = _clamp(sp.pitch_rad + q * dt, -TILT_MAX_RAD, TILT_MAX_RAD)
-                sp.yaw_rad = _wrap(sp.yaw_rad + r * dt)
+                sp.yaw_rad = wrap_pi(sp.yaw_rad + r * dt)
                 sp.yaw_rate_rad_s = r
             roll, pitch, yaw, thrust = (
                 sp.roll_rad,
@@ -1186,7 +1159,7 @@ class MavlinkVehicle:
         prev = self._sp
         thrust = prev.thrust_norm if (mask & 64 and prev is not None) else _clamp(float(msg.thrust), 0.0, 1.0)
         if not mask & 128:
-            roll, pitch, yaw = euler_from_quat(*(float(v) for v in msg.q))
+            roll, pitch, yaw = quat_to_euler(*unit_quat(*(float(v) for v in msg.q)))
             yaw_rate = None if mask & 4 else float(msg.body_yaw_rate)
             self._sp = _OffboardSetpoint(t, roll, pitch, yaw, thrust, yaw_rate, None)
         elif not mask & 7:
@@ -1429,14 +1402,14 @@ class MavlinkVehicle:
                         boot_ms,
                         imu.roll_rad,
                         imu.pitch_rad,
-                        _wrap(imu.yaw_rad + self.yaw_offset_rad),
+                        wrap_pi(imu.yaw_rad + self.yaw_offset_rad),
                         imu.rate_x_rad_s,
                         imu.rate_y_rad_s,
                         imu.rate_z_rad_s,
                     )
                 )
             elif name == "ATTITUDE_QUATERNION" and imu is not None:
-                q = quat_from_euler(imu.roll_rad, imu.pitch_rad, imu.yaw_rad)
+                q = euler_to_quat(imu.roll_rad, imu.pitch_rad, imu.yaw_rad)
                 self._send(
                     mavlink2.MAVLink_attitude_quaternion_message(
                         boot_ms,

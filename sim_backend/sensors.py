@@ -29,9 +29,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flightstack.core.rotation import wrap_pi
 from flightstack.core.types import BatterySample, FlowSample, ImuSample, RangeSample
 from sim_backend.config import SensorProfile
-from sim_backend.dynamics import wrap_pi
 from sim_backend.layout import (
     I_DROPPED_NRM,
     I_FAULT_FLOW,

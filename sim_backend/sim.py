@@ -24,9 +24,10 @@ from typing import Any
 
 import numpy as np
 
+from flightstack.core.rotation import euler_to_quat, quat_to_euler
 from flightstack.core.types import BatterySample, FlowSample, ImuSample, RangeSample, TruthSample
 from sim_backend.config import GroundParams, SimConfig
-from sim_backend.dynamics import battery_update, euler_to_quat, quat_to_euler
+from sim_backend.dynamics import battery_update
 from sim_backend.layout import (
     I_ARMED,
     I_DROPPED_NRM,

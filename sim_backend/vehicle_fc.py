@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flightstack.core.errors import ConfigError
-from sim_backend.dynamics import euler_to_quat, quat_to_dcm
+from flightstack.core.rotation import euler_to_quat, quat_to_dcm
 from sim_backend.layout import S_FC_OUT, S_IMU, S_SP
 
 Vec3 = tuple[float, float, float]

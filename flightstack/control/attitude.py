@@ -24,13 +24,7 @@ from flightstack.control.channel import make_channel
 from flightstack.control.params import ControlParams, NominalVehicle
 from flightstack.control.ude import INPUT_ABS_MAX, UdeChannel
 from flightstack.core.errors import ConfigError, ControlInputError
-
-TWO_PI = 2.0 * math.pi
-
-
-def wrap_pi(angle_rad: float) -> float:
-    """``angle_rad`` wrapped into [-pi, pi) [rad]."""
-    return (angle_rad + math.pi) % TWO_PI - math.pi
+from flightstack.core.rotation import wrap_pi
 
 
 def _check_torques(tau_roll_nm: float, tau_pitch_nm: float, tau_yaw_nm: float) -> None:
@@ -259,7 +253,7 @@ class AttitudeController:
         lr, lp, ly = self._lim
         e_r = roll_ref_rad - roll_rad
         e_p = pitch_ref_rad - pitch_rad
-        e_y = (yaw_ref_rad - yaw_rad + math.pi) % TWO_PI - math.pi
+        e_y = wrap_pi(yaw_ref_rad - yaw_rad)
         ed_r = rd_r - rate_x_rad_s
         ed_p = rd_p - rate_y_rad_s
         ed_y = rd_y - rate_z_rad_s

@@ -34,11 +34,11 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from flightstack.control.attitude import TWO_PI
 from flightstack.control.channel import make_channel
 from flightstack.control.params import ControlParams, NominalVehicle
 from flightstack.control.ude import INPUT_ABS_MAX
 from flightstack.core.errors import ConfigError, ControlInputError
+from flightstack.core.rotation import wrap_pi
 from flightstack.core.types import Reference, StateEstimate
 
 
@@ -284,7 +284,7 @@ class PositionController:
         else:
             cx._commit(ux)
             cy._commit(uy)
-        yaw_r = (ryaw + math.pi) % TWO_PI - math.pi
+        yaw_r = wrap_pi(ryaw)
         if not self._full:
             return PositionOutput(
                 roll_r, pitch_r, yaw_r, f, cx.lumped_estimate, cy.lumped_estimate, cz.lumped_estimate, sat

@@ -66,6 +66,7 @@ from __future__ import annotations
 import math
 from collections import deque
 
+from flightstack.core.rotation import wrap_pi
 from flightstack.core.types import FlowSample, ImuSample, RangeSample, StateEstimate
 from flightstack.estimation.params import EstimatorParams
 
@@ -207,14 +208,6 @@ def _kf_update_p(k: list[float], nu: float, s: float) -> tuple[float, float]:
     k[7] = vb - k1 * pb
     k[8] = bb - k2 * pb
     return dp, dv
-
-
-def _wrap_pi(a: float) -> float:
-    if a > math.pi:
-        return a - _TWO_PI
-    if a < -math.pi:
-        return a + _TWO_PI
-    return a
 
 
 class Estimator:
@@ -902,7 +895,7 @@ class Estimator:
             e_mid = self._at(t - 0.5 * dt)
             d_roll = e_end[1] - e_start[1]
             d_pitch = e_end[2] - e_start[2]
-            d_yaw = _wrap_pi(e_end[3] - e_start[3])
+            d_yaw = wrap_pi(e_end[3] - e_start[3])
             r_m, p_m = e_mid[1], e_mid[2]
             # Euler increments -> body-rate integrals (p = roll' - yaw' sin(pitch),
             # q = pitch' cos(roll) + yaw' sin(roll) cos(pitch)); consecutive samples share their

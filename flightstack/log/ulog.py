@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 from flightstack.core.errors import ConfigError
+from flightstack.core.rotation import euler_to_quat
 from flightstack.log.columns import MODES, STRING_COLUMNS
 from flightstack.log.writer import events_path, meta_path
 
@@ -120,19 +121,6 @@ class _Topic:
     def data(self, timestamp_us: int, values: list[float | int]) -> bytes:
         payload = self.struct.pack(self.msg_id, timestamp_us, *values)
         return struct.pack("<HB", len(payload), ord("D")) + payload
-
-
-def _euler_to_q(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    # ZYX (yaw, pitch, roll) Euler angles to the Hamilton quaternion q_ned_frd [w, x, y, z].
-    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
-    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
-    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
-    return (
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    )
 
 
 def _num(text: str) -> float:
@@ -254,7 +242,7 @@ def csv_to_ulog(csv_path: str | Path, ulg_path: str | Path) -> Path:
         px4.append((t, lambda r, ii=ii: [_num(r[i]) for i in ii]))
 
     def q_of(r: list[str], ii: list[int]) -> list[float]:
-        return list(_euler_to_q(_num(r[ii[0]]), _num(r[ii[1]]), _num(r[ii[2]])))
+        return list(euler_to_quat(_num(r[ii[0]]), _num(r[ii[1]]), _num(r[ii[2]])))
 
     if have("roll_rad", "pitch_rad", "yaw_rad"):
         ii = idx("roll_rad", "pitch_rad", "yaw_rad")

@@ -35,6 +35,7 @@ import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
+from flightstack.core.rotation import wrap_pi
 from flightstack.mission import limits as L
 from flightstack.mission.spec import (
     CircleSegment,
@@ -58,11 +59,6 @@ State = tuple[float, float, float, float, float, float, float, float, float, flo
 SMOOTH_PEAK_RATE = 1.875  # max of h'(u) = 30 u^2 (1-u)^2, at u = 1/2
 MIN_JERK_PEAK_ACCEL = 10.0 / math.sqrt(3.0)  # max of h''(u) = 60 u (1-u)(1-2u): 5.7735
 EPS_M = 1e-9
-
-
-def wrap_pi(a_rad: float) -> float:
-    """Angle wrapped into [-pi, pi)."""
-    return (a_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def _h(u: float) -> float:

@@ -82,6 +82,7 @@ import numpy as np
 import numpy.typing as npt
 
 from flightstack.core.errors import ConfigError
+from flightstack.core.rotation import wrap_pi_array
 from flightstack.log.columns import (
     FLIGHT_MODES,
     MISSION_MODE,
@@ -427,11 +428,6 @@ def _load_ulog(p: Path) -> LogData:
 # chunk of the log (plus a 1 s trailing window per disturbance axis), whatever the flight's length.
 
 
-def wrap_pi(angle_rad: FloatArray) -> FloatArray:
-    """Wrap angles into [-pi, pi)."""
-    return np.asarray((angle_rad + math.pi) % (2.0 * math.pi) - math.pi, dtype=np.float64)
-
-
 class _Stat:
     """RMSE, AVME and signed max error of the finite samples seen so far; of samples with equal
     ``|e|`` the first one gives the sign."""
@@ -511,7 +507,7 @@ def _attitude_errors(cols: Mapping[str, np.ndarray], suffix: str) -> dict[str, F
     return {
         "roll": cols[f"roll{suffix}"] - cols["roll_ref_rad"],
         "pitch": cols[f"pitch{suffix}"] - cols["pitch_ref_rad"],
-        "yaw": wrap_pi(cols[f"yaw{suffix}"] - cols["yaw_ref_rad"]),
+        "yaw": wrap_pi_array(cols[f"yaw{suffix}"] - cols["yaw_ref_rad"]),
     }
 
 

@@ -23,9 +23,7 @@ from sim_backend.mavlink_vehicle import (
     OFFBOARD_SETTLE_S,
     ModeController,
     Px4Commander,
-    euler_from_quat,
     normalize_pilot_script,
-    quat_from_euler,
 )
 
 CENTRED = (0.0, 0.0, 0.0, 0.5)
@@ -284,17 +282,6 @@ def test_bad_pilot_scripts_are_config_errors(bad: list[tuple[float, str]]) -> No
 
 
 # ----------------------------------------------------------------------------- vehicle-side control
-
-
-@pytest.mark.parametrize(("roll", "pitch", "yaw"), [(0.0, 0.0, 0.0), (0.3, -0.2, 1.0), (-0.5, 0.4, -3.0)])
-def test_quaternion_euler_round_trip(roll: float, pitch: float, yaw: float) -> None:
-    r, p, y = euler_from_quat(*quat_from_euler(roll, pitch, yaw))
-    assert (r, p, y) == pytest.approx((roll, pitch, yaw), abs=1e-12)
-
-
-def test_zero_quaternion_is_rejected() -> None:
-    with pytest.raises(ValueError):
-        euler_from_quat(0.0, 0.0, 0.0, 0.0)
 
 
 def test_hold_at_rest_is_level_at_hover_thrust() -> None:
