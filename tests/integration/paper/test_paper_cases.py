@@ -65,7 +65,11 @@ def test_case2_hover_both_estimator_modes(tmp_path: Path) -> None:
     assert zdot_noise["fused"] <= 0.5 * zdot_noise["paper"], zdot_noise
 
 
-def test_case3a_peaks_and_recovery(tmp_path: Path) -> None:
+def test_case3a_regression_peaks_and_recovery(tmp_path: Path) -> None:
+    """Regression test, not validation: the x, y ``b`` reading of Table 2 (0.1 degree of tilt per
+    m/s^2) was chosen because it gives the paper's Case III(a) peaks. Paper (Sec 5.3.3): |peaks|
+    0.566, 0.634 m (x), 0.670, 0.634 m (y), recovery within 5 s; the simulator at seed 0: 0.658,
+    0.676 m (x), 0.692, 0.677 m (y), recovery 4.0 s (docs/paper.md)."""
     c = _fly(tmp_path, "case3a_position_disturbance")
     t = c["t_s"]
     ex = c["x_ref_m"] - c["x_m"]

@@ -18,7 +18,7 @@ from flightstack.core.disturbances import Disturbance, DisturbanceSet
 from flightstack.core.types import Reference
 from tests.unit.control.control_quad_model import Sonar, edge_metrics, fly, sinusoid_amplitude
 
-PAPER_PEAKS_M = (0.566, 0.670)  # Case III(a), Sec 5.3.3
+PAPER_PEAKS_M = (0.566, 0.670)  # Case III(a), Sec 5.3.3: -0.566, 0.634 (x); 0.670, -0.634 m (y)
 RECOVERY_S = 5.0
 
 
@@ -45,7 +45,12 @@ def _sines(freq_hz: float) -> DisturbanceSet:
     )
 
 
-def test_case3a_peak_and_recovery_match_the_paper() -> None:
+def test_case3a_regression_peak_and_recovery_b_xy_in_degrees() -> None:
+    """Regression test, not validation: Table 2's x, y ``b`` is read as 0.1 degree of tilt per
+    m/s^2 because that reading gives this peak (the SI reading 1/g is unstable); it guards the
+    reading. Paper (Sec 5.3.3): peaks -0.566 m (10 s), 0.634 m (40 s) in x, 0.670 m (25 s),
+    -0.634 m (55 s) in y, recovery within 5 s; this model: about -0.571, +0.569, +0.571, -0.569 m,
+    3.6 s (docs/paper.md, "What the paper-case tests show")."""
     # given the paper set, hover at 0.7 m, 8 deg added to the x (pitch) and y (roll) outputs
     f = fly(get_params("paper"), 80.0, disturbances=_steps("pitch_ref", "roll_ref", math.radians(8.0)))
     lo, hi = 0.75 * PAPER_PEAKS_M[0], 1.25 * PAPER_PEAKS_M[1]

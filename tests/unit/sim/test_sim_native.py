@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import types
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -24,7 +25,31 @@ from sim_backend import native
 from sim_backend.config import GroundParams, PayloadChange, Wind, default_sim_config
 from sim_backend.sim import Simulation
 
-pytestmark = pytest.mark.skipif(native._import_c() is None, reason="C kernel not built")
+# Without the C kernel these tests cannot run. For a user without a C compiler that is a skip (the
+# stack falls back to the Python reference); on CI (CI=true, as CI services set it) or with
+# FLIGHTSTACK_REQUIRE_NATIVE=1 (.ci/run sets it) it is a failure, so CI cannot pass without it.
+REQUIRE_NATIVE_ENV = "FLIGHTSTACK_REQUIRE_NATIVE"
+
+
+def native_required(env: Mapping[str, str] = os.environ) -> bool:
+    """Whether a missing C kernel fails these tests instead of skipping them."""
+    flag = env.get(REQUIRE_NATIVE_ENV, "").strip().lower()
+    return env.get("CI", "").strip().lower() == "true" or flag not in ("", "0", "false", "no")
+
+
+@pytest.fixture(autouse=True)
+def _c_kernel_built() -> None:
+    if native._import_c() is not None:
+        return
+    if native_required():
+        pytest.fail(
+            f"the C simulator kernel (sim_backend._cplant) is not built, and CI=true or "
+            f"{REQUIRE_NATIVE_ENV} demands it: `make build` with a C compiler (cc) installed"
+        )
+    pytest.skip(
+        "C kernel not built (no C compiler at install?): the C-vs-Python equivalence is not checked "
+        f"here; CI=true or {REQUIRE_NATIVE_ENV}=1 makes this a failure"
+    )
 
 # Agreement demanded. The C file repeats the Python operations in the same order with the same libm
 # (and no FMA contraction), so on x86-64 the two agree bit for bit; the bound leaves room for a
@@ -336,3 +361,18 @@ def test_fault_branches_edge_cases() -> None:
     ]
     worst = _run(c, py, script)
     assert worst <= REL_TOL
+
+
+@pytest.mark.parametrize(
+    ("env", "required"),
+    [
+        ({}, False),
+        ({"CI": "true"}, True),
+        ({"CI": "false"}, False),
+        ({REQUIRE_NATIVE_ENV: "1"}, True),
+        ({REQUIRE_NATIVE_ENV: "0"}, False),
+        ({REQUIRE_NATIVE_ENV: ""}, False),
+    ],
+)
+def test_missing_kernel_fails_on_ci_and_when_required(env: dict[str, str], required: bool) -> None:
+    assert native_required(env) is required
