@@ -145,23 +145,27 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     c = sub.add_parser("check", help="validate mission files without flying")
-    c.add_argument("missions", nargs="+")
+    c.add_argument("missions", nargs="+", metavar="MISSION", help="mission YAML file(s) to validate")
     c.add_argument(
         "--backend", default="sim", help="validate for this backend, as run would (default sim)"
     )
 
     rep = sub.add_parser("report", help="Table 3 figures and plots from a flight log")
-    rep.add_argument("log")
-    rep.add_argument("--out", default=None)
-    rep.add_argument("--window", default=None, metavar="A:B")
-    rep.add_argument("--json", action="store_true")
+    rep.add_argument("log", help="flight log (CSV as written by run, or .ulg)")
+    rep.add_argument("--out", default=None, metavar="DIR", help="write the figures and summary.json to DIR")
+    rep.add_argument(
+        "--window", default=None, metavar="A:B", help="mission-time window [s]; a side may be empty (20:)"
+    )
+    rep.add_argument("--json", action="store_true", help="print one JSON object and nothing else")
     rep.add_argument("--compare", default=None, metavar="LOG2", help="second log for a side-by-side figure")
 
     pr = sub.add_parser("probe", help="connect, command nothing, print what the vehicle reports")
-    pr.add_argument("backend")
-    pr.add_argument("--seconds", type=_positive_float, default=3.0)
-    pr.add_argument("--json", action="store_true")
-    pr.add_argument("--flow", default=None)
+    pr.add_argument("backend", help="backend URI, as run --backend: sim | px4:<url> | asctec:<port>")
+    pr.add_argument(
+        "--seconds", type=_positive_float, default=3.0, metavar="S", help="how long to listen (default 3)"
+    )
+    pr.add_argument("--json", action="store_true", help="print one JSON object and nothing else")
+    pr.add_argument("--flow", default=None, help="also listen to a PX4FLOW (pymavlink URL or serial port)")
 
     sv = sub.add_parser(
         "sim-vehicle", help="run the simulator as a MAVLink (PX4-like) or AscTec serial vehicle"
@@ -174,12 +178,14 @@ def build_parser() -> argparse.ArgumentParser:
     sv.add_argument(
         "--flow", default=None, metavar="URL", help="emit the simulated PX4FLOW on this MAVLink URL"
     )
-    sv.add_argument("--seed", type=_seed, default=0)
-    sv.add_argument("--vehicle", default="hummingbird")
-    sv.add_argument("--sensors", default="default")
+    sv.add_argument("--seed", type=_seed, default=0, help="random seed of the simulation (default 0)")
+    sv.add_argument("--vehicle", default="hummingbird", help="vehicle profile (default hummingbird)")
+    sv.add_argument("--sensors", default="default", help="sensor profile: default (noisy) or ideal")
     sv.add_argument("--mode", choices=("ll", "hl"), default="ll", help="AscTec interface")
     sv.add_argument("--baud", type=int, default=None, help="AscTec baud (ll: 57600, hl: 921600)")
-    sv.add_argument("--duration", type=_positive_float, default=None, metavar="S")
+    sv.add_argument(
+        "--duration", type=_positive_float, default=None, metavar="S", help="stop after S seconds"
+    )
     sv.add_argument(
         "--pilot", default=None, metavar="YAML", help="mission file whose pilot: section scripts the RC pilot"
     )
@@ -218,16 +224,16 @@ def build_parser() -> argparse.ArgumentParser:
         cp.add_argument(
             "--socket", default=None, help="daemon socket (default /run/flightstack/flightstack.sock)"
         )
-        cp.add_argument("--json", action="store_true")
+        cp.add_argument("--json", action="store_true", help="print the daemon's answer as one JSON object")
     lg = sub.add_parser("logs", help="the last flights on this companion")
     lg.add_argument("--dir", default=None, help="log directory (default: the standby config's, else runs)")
     lg.add_argument("--config", default=None, help="standby config whose log directory to list")
     lg.add_argument("-n", type=int, default=10, help="how many flights (default 10)")
-    lg.add_argument("--json", action="store_true")
+    lg.add_argument("--json", action="store_true", help="print one JSON object and nothing else")
 
     b = sub.add_parser("bench", help="benchmarks")
-    b.add_argument("--quick", action="store_true")
-    b.add_argument("--json", action="store_true")
+    b.add_argument("--quick", action="store_true", help="fewer and shorter repeats (CI; rougher numbers)")
+    b.add_argument("--json", action="store_true", help="print one JSON object and nothing else")
     b.add_argument("--markdown", default=None, metavar="FILE", help="also write the table as Markdown")
 
     from flightstack.sweep.cli import add_parser as add_sweep_parser

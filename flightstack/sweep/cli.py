@@ -29,7 +29,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         help="fly a campaign of randomized flights; 'sweep report DIR', 'sweep replay DIR INDEX'",
         description="flightstack sweep CAMPAIGN.yaml | sweep report DIR | sweep replay DIR INDEX",
     )
-    sw.add_argument("target", nargs="+", metavar="CAMPAIGN | report DIR | replay DIR INDEX")
+    sw.add_argument(
+        "target",
+        nargs="+",
+        metavar="CAMPAIGN | report DIR | replay DIR INDEX",
+        help="a campaign YAML to fly, 'report DIR' to summarise one, or 'replay DIR INDEX' to refly a flight",
+    )
     sw.add_argument(
         "--out", default=None, metavar="DIR", help="campaign directory (default runs/sweeps/NAME-HASH)"
     )
