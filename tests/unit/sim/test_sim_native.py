@@ -208,6 +208,32 @@ def test_high_altitude_sonar_out_of_range_and_battery_drain() -> None:
     assert worst <= REL_TOL
 
 
+def test_measured_heading_wraps_across_pi_the_same_in_c_and_python() -> None:
+    # Hover facing south, the measured yaw (truth + bias + noise) on both sides of +-pi, so the
+    # IMU's wrap (flightstack.core.rotation.wrap_pi and its C mirror) takes its out-of-range path.
+    from flightstack.core.rotation import euler_to_quat
+
+    c, py = _pair(seed=5)
+    for sim in (c, py):
+        sim.set_armed(True)
+        sim.set_state((0.0, 0.0, -1.0), q_ned_frd=euler_to_quat(0.0, 0.0, math.pi - 1e-6),
+                      rotor_speed_rad_s=_hover_w(sim))  # fmt: skip
+        sim.command_motors(_hover_w(sim))
+    worst = 0.0
+    yaws: list[float] = []
+    for t_s in (0.25, 0.5, 0.75, 1.0):
+        for sim in (c, py):
+            sim.advance_to(t_s)
+        yc = [x.yaw_rad for x in c.take_samples().imu]
+        yp = [x.yaw_rad for x in py.take_samples().imu]
+        assert yc == yp, f"t={t_s:.2f}: measured yaw differs"
+        yaws += yc
+        worst = max(worst, _assert_same(c, py, f"t={t_s:.2f}"))
+    assert worst <= REL_TOL
+    assert all(-math.pi <= y < math.pi for y in yaws)
+    assert min(yaws) < -3.0 and max(yaws) > 3.0  # both sides of the wrap were measured
+
+
 def test_run_steps_arguments_are_checked() -> None:
     from sim_backend import _cplant  # type: ignore[attr-defined]
     from sim_backend.layout import ND, NI, NP, NS, OUT_WIDTH
