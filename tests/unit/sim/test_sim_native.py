@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import types
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -24,7 +25,31 @@ from sim_backend import native
 from sim_backend.config import GroundParams, PayloadChange, Wind, default_sim_config
 from sim_backend.sim import Simulation
 
-pytestmark = pytest.mark.skipif(native._import_c() is None, reason="C kernel not built")
+# Without the C kernel these tests cannot run. For a user without a C compiler that is a skip (the
+# stack falls back to the Python reference); on CI (CI=true, as CI services set it) or with
+# FLIGHTSTACK_REQUIRE_NATIVE=1 (.ci/run sets it) it is a failure, so CI cannot pass without it.
+REQUIRE_NATIVE_ENV = "FLIGHTSTACK_REQUIRE_NATIVE"
+
+
+def native_required(env: Mapping[str, str] = os.environ) -> bool:
+    """Whether a missing C kernel fails these tests instead of skipping them."""
+    flag = env.get(REQUIRE_NATIVE_ENV, "").strip().lower()
+    return env.get("CI", "").strip().lower() == "true" or flag not in ("", "0", "false", "no")
+
+
+@pytest.fixture(autouse=True)
+def _c_kernel_built() -> None:
+    if native._import_c() is not None:
+        return
+    if native_required():
+        pytest.fail(
+            f"the C simulator kernel (sim_backend._cplant) is not built, and CI=true or "
+            f"{REQUIRE_NATIVE_ENV} demands it: `make build` with a C compiler (cc) installed"
+        )
+    pytest.skip(
+        "C kernel not built (no C compiler at install?): the C-vs-Python equivalence is not checked "
+        f"here; CI=true or {REQUIRE_NATIVE_ENV}=1 makes this a failure"
+    )
 
 # Agreement demanded. The C file repeats the Python operations in the same order with the same libm
 # (and no FMA contraction), so on x86-64 the two agree bit for bit; the bound leaves room for a
@@ -183,6 +208,32 @@ def test_high_altitude_sonar_out_of_range_and_battery_drain() -> None:
     assert worst <= REL_TOL
 
 
+def test_measured_heading_wraps_across_pi_the_same_in_c_and_python() -> None:
+    # Hover facing south, the measured yaw (truth + bias + noise) on both sides of +-pi, so the
+    # IMU's wrap (flightstack.core.rotation.wrap_pi and its C mirror) takes its out-of-range path.
+    from flightstack.core.rotation import euler_to_quat
+
+    c, py = _pair(seed=5)
+    for sim in (c, py):
+        sim.set_armed(True)
+        sim.set_state((0.0, 0.0, -1.0), q_ned_frd=euler_to_quat(0.0, 0.0, math.pi - 1e-6),
+                      rotor_speed_rad_s=_hover_w(sim))  # fmt: skip
+        sim.command_motors(_hover_w(sim))
+    worst = 0.0
+    yaws: list[float] = []
+    for t_s in (0.25, 0.5, 0.75, 1.0):
+        for sim in (c, py):
+            sim.advance_to(t_s)
+        yc = [x.yaw_rad for x in c.take_samples().imu]
+        yp = [x.yaw_rad for x in py.take_samples().imu]
+        assert yc == yp, f"t={t_s:.2f}: measured yaw differs"
+        yaws += yc
+        worst = max(worst, _assert_same(c, py, f"t={t_s:.2f}"))
+    assert worst <= REL_TOL
+    assert all(-math.pi <= y < math.pi for y in yaws)
+    assert min(yaws) < -3.0 and max(yaws) > 3.0  # both sides of the wrap were measured
+
+
 def test_run_steps_arguments_are_checked() -> None:
     from sim_backend import _cplant  # type: ignore[attr-defined]
     from sim_backend.layout import ND, NI, NP, NS, OUT_WIDTH
@@ -336,3 +387,18 @@ def test_fault_branches_edge_cases() -> None:
     ]
     worst = _run(c, py, script)
     assert worst <= REL_TOL
+
+
+@pytest.mark.parametrize(
+    ("env", "required"),
+    [
+        ({}, False),
+        ({"CI": "true"}, True),
+        ({"CI": "false"}, False),
+        ({REQUIRE_NATIVE_ENV: "1"}, True),
+        ({REQUIRE_NATIVE_ENV: "0"}, False),
+        ({REQUIRE_NATIVE_ENV: ""}, False),
+    ],
+)
+def test_missing_kernel_fails_on_ci_and_when_required(env: dict[str, str], required: bool) -> None:
+    assert native_required(env) is required
