@@ -21,8 +21,13 @@ build: $(STAMP)
 run: $(STAMP)
 	$(BIN)/flightstack run missions/default.yaml --log runs/default.csv --report runs/default_report
 
+# Two phases: the lockstep tests on every core (pytest-xdist), then the tests that pace themselves
+# by the wall clock or start their own worker processes (marked `serial` in tests/conftest.py)
+# one at a time, so their timing is not shared with another worker. TEST_JOBS=0 runs phase one in-process too.
+TEST_JOBS ?= auto
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -p no:cacheprovider
+	$(BIN)/python -m pytest -q -p no:cacheprovider -n $(TEST_JOBS) -m "not long and not serial"
+	$(BIN)/python -m pytest -q -p no:cacheprovider -m "serial and not long"
 
 test-long: $(STAMP)
 	$(BIN)/python -m pytest -q -p no:cacheprovider -m "long or not long"
