@@ -34,7 +34,8 @@ start so the fault itself is not in it), limited to ``max_trim_rad``. With no wi
 that is level; in a steady wind or push it is the tilt that was holding the vehicle against it,
 so the vehicle does not drift off with it during the descent (a strictly level descent in a 2 N
 side force drifts about 3 m per second of descent). ``start(level=True)`` forces a true level
-(used when the attitude itself is the problem: a tilt beyond the limit).
+(used when the attitude itself is the problem: a tilt beyond the limit). Once the ground push
+starts (the vehicle must be down), the trim fades to level with it (``level_push_m_s2``).
 
 Pure: ``step`` takes the time and the samples.
 """
@@ -94,6 +95,9 @@ class BlindDescentParams:
     stalled_s: float = 0.5
     push_rate_m_s3: float = 3.0
     push_max_m_s2: float = 5.0
+    #: the trim attitude is level once the push reaches this [m/s^2] (faded in with it; 0: the
+    #: trim is held to the ground)
+    level_push_m_s2: float = 1.0
     #: margin on the dead-zone and whole-descent times before the push starts [s]
     dead_zone_margin_s: float = 0.6
     descent_margin_s: float = 2.0
@@ -353,4 +357,14 @@ class BlindDescent:
             band = SONAR_ONLY_BAND_FRAC * hover_thrust_n
             h = hover_thrust_n / max(c, 0.7)
             thrust = min(max(thrust, h - band), h + band)
-        return BlindCommand(self.trim_roll_rad, self.trim_pitch_rad, self.yaw_hold_rad, thrust, self.vz_m_s)
+        # once the push says the vehicle must be down, the trim fades to level: on its legs a
+        # held tilt is an attitude error the attitude loop integrates into its torque limit, the
+        # vehicle rocks and the land detector (body rates) never confirms the touchdown
+        level = min(self._push / p.level_push_m_s2, 1.0) if p.level_push_m_s2 > 0.0 else 0.0
+        return BlindCommand(
+            (1.0 - level) * self.trim_roll_rad,
+            (1.0 - level) * self.trim_pitch_rad,
+            self.yaw_hold_rad,
+            thrust,
+            self.vz_m_s,
+        )

@@ -218,6 +218,11 @@ class ControlParams:
     tau_roll_max_nm: float = 0.5625
     tau_pitch_max_nm: float = 0.5625
     tau_yaw_max_nm: float = 0.10
+    #: ground hold (0: off, the paper sets): once the landing reference is this far below the
+    #: take-off ground [m], moving down or still, and the thrust is at its floor, the position
+    #: loop commands a level attitude and stops integrating x and y (PX4's landing does the
+    #: same on ground contact); see ``flightstack.control.position``
+    ground_hold_depth_m: float = 0.0
 
     def __post_init__(self) -> None:
         for a in AXES:
@@ -238,6 +243,7 @@ class ControlParams:
         _positive("tau_roll_max_nm", self.tau_roll_max_nm)
         _positive("tau_pitch_max_nm", self.tau_pitch_max_nm)
         _positive("tau_yaw_max_nm", self.tau_yaw_max_nm)
+        _non_negative("ground_hold_depth_m", self.ground_hold_depth_m)
 
     def axis(self, name: str) -> AxisParams:
         """The parameters of one axis by name (``roll`` ... ``z``)."""

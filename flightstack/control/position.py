@@ -25,6 +25,16 @@ step in acceleration cannot command a huge rate) through the same tilt map gives
 its reference rates (``Cascade`` shows how). Without it the attitude loop sees a ramping angle
 reference with zero reference rate and lags it by its own velocity error.
 
+Ground hold (``params.ground_hold_depth_m`` > 0; off in the paper sets): while the reference is
+that far below the take-off ground (``z_ref >= depth``, NED), not climbing, and the z channel
+holds the thrust at its floor, the vehicle is on the ground in a landing. The x and y channels
+then stop (their state is kept) and the tilt references are level, as PX4's landing does on
+ground contact. Without it, the tilt map's ``m g / F`` (6.6 at the 1 N floor) turns the x, y
+loop's demand from the drifting estimate into degrees of tilt against a vehicle that cannot
+tilt; the attitude loop integrates that into its torque limit, the vehicle rocks on its legs
+and the land detector (body rates) never confirms the touchdown. Leaving the hold re-engages x
+and y bumplessly from the level attitude.
+
 Every input used is checked; a non-finite one raises ``ControlInputError`` before any state
 changes. Runs at the position-loop rate it was built for (100 Hz in the runtime).
 """
@@ -107,6 +117,8 @@ class PositionController:
         "_tmax2",
         "_cmin",
         "_pending",
+        "_hold_depth",
+        "_held",
     )
 
     def __init__(self, params: ControlParams, vehicle: NominalVehicle, dt_s: float) -> None:
@@ -132,6 +144,8 @@ class PositionController:
         self._tmax2 = params.max_tilt_rad**2
         self._cmin = math.cos(params.max_tilt_rad)
         self._pending: tuple[float, float, float] | None = None
+        self._hold_depth = params.ground_hold_depth_m
+        self._held = False
 
     @property
     def hover_thrust_n(self) -> float:
@@ -145,6 +159,12 @@ class PositionController:
         self._cz.reset()
         self._pending = None
         self._a_prev = None
+        self._held = False
+
+    @property
+    def ground_hold(self) -> bool:
+        """The last ``step`` held the vehicle level on the ground (see the module docstring)."""
+        return self._held
 
     def engage(self, est: StateEstimate, thrust_n: float, roll_rad: float, pitch_rad: float) -> None:
         """Bumpless start: the next ``step`` outputs this thrust [N] and these roll/pitch [rad]
@@ -255,6 +275,20 @@ class PositionController:
             f, sat = self._fmax, True
         cz._commit(f_ff - f if sat else uz)
         k = self._mg / f
+
+        if self._hold_depth > 0.0:
+            if rz >= self._hold_depth and rvz >= 0.0 and f <= self._fmin:
+                # on the ground in a landing: level, x and y frozen (see the module docstring)
+                self._held = True
+                self._a_prev = None
+                yaw_h = (ryaw + math.pi) % TWO_PI - math.pi
+                return PositionOutput(
+                    0.0, 0.0, yaw_h, f, cx.lumped_estimate, cy.lumped_estimate, cz.lumped_estimate, True
+                )
+            if self._held:
+                self._held = False
+                if pend is None:
+                    pend = (f, 0.0, 0.0)  # continue from the level attitude the hold commanded
 
         if pend is not None:
             self._pending = None

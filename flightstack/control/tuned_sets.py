@@ -30,6 +30,7 @@ TUNED_SETS: dict[str, dict[str, Any]] = {
         },
         "values": {
             "feedforward": "full",
+            "ground_hold_depth_m": 0.02,
             "pitch.T_s": 0.027618,
             "pitch.b": 0.007,
             "pitch.k_per_s": 13.826247,

@@ -50,7 +50,12 @@ class CostFlight:
 
 
 def _controller_yaml(values: dict[str, Any], position_law: str) -> str:
-    entries = {k: float(v) for k, v in values.items() if "." in k}
+    # per-axis entries and the numeric top-level ones (the ground hold); strings are mission keys
+    entries = {
+        k: float(v)
+        for k, v in values.items()
+        if "." in k or (isinstance(v, int | float) and not isinstance(v, bool))
+    }
     if position_law == "pid":
         # the tracking PID of each UDE channel, as the named set carries it
         from flightstack.control.params import params_from_values

@@ -51,6 +51,9 @@ FIXED: dict[str, Any] = {
     "roll.lambda_per_s": 2.0,
     "pitch.lambda_per_s": 2.0,
     "feedforward": "full",
+    # the landing's ground hold (flightstack/control/position.py): level and x, y frozen once the
+    # landing reference is 2 cm below the ground with the thrust at its floor
+    "ground_hold_depth_m": 0.02,
 }
 
 

@@ -1,23 +1,24 @@
 # The tuned set against the paper set on the robustness campaign's spread (docs/control.md):
 #   nice -n 10 flightstack sweep missions/campaigns/tuned_vs_paper.yaml --out runs/tuned_vs_paper
 #   flightstack sweep report runs/tuned_vs_paper
-# Same parameter ranges and faults as robustness.yaml, fewer draws; the parameter set is a grid,
-# so both sets fly exactly the same draws (vehicle, sensors, wind, faults, seed).
-# Flights: 1 mission x 2 parameter sets x 2 position laws x 24 Sobol draws = 96.
+# Same parameter ranges and faults as robustness.yaml; the parameter set is a grid, so both sets
+# fly exactly the same draws (vehicle, sensors, wind, faults, seed). UDE position loop only (the
+# tracking PID shares the position controller's landing, so it is not a separate question here).
+# Flights: 1 mission x 2 parameter sets x 96 Sobol draws = 192 (about 75 worker-minutes).
 name: tuned_vs_paper
 description: >
-  paper vs tuned_hummingbird, UDE and PID position loops, over the robustness campaign's
-  Hummingbird spread, wind, sensors and faults.
+  paper vs tuned_hummingbird, UDE position loop, over the robustness campaign's Hummingbird
+  spread, wind, sensors and faults.
 missions:
   - ../default.yaml
 base_seed: 2026
 sampling: sobol
-samples: 24
+samples: 96
 flight_margin_s: 20
 keep_logs: {failures: true, worst: 5}
 parameters:
   param_set: {grid: [paper, tuned_hummingbird]}
-  position_law: {grid: [ude, pid]}
+  position_law: {grid: [ude]}
   mass_frac: {uniform: [-0.2593, 0.0667]}
   inertia_frac: {uniform: [-0.4, 0.4]}
   thrust_constant_frac: {uniform: [-0.4, 0.4]}
