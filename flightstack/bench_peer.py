@@ -446,17 +446,52 @@ def scaled_for_vehicle(params: Any, designed_for: Any, target: Any) -> Any:
 
 # ------------------------------------------------------------------------------ the table
 
-#: (column label, parameter-set name, overrides) for flightstack's columns
-PEER_COLUMNS: tuple[tuple[str, str, dict[str, Any]], ...] = (
+
+def periodic_frequencies_rad_s(case: PeerCase) -> tuple[float, float]:
+    """The frequency of the periodic disturbance each horizontal axis meets [rad/s] (x, y): the
+    sinusoidal wind's (``wind_at``: x at ``wind_hz``, y at 0.7 ``wind_hz``) where there is one,
+    else the trajectory's own (the rotor drag of a periodic trajectory, and a constant wind's
+    drag on it, repeat with it: a circle's x and y at its frequency, an eight's x at its
+    frequency and y at twice it)."""
+    if case.wind == "sinusoid" and case.wind_hz > 0.0:
+        w = 2.0 * math.pi * case.wind_hz
+        return w, 0.7 * w
+    w = 2.0 * math.pi / case.trajectory.period_s
+    return (w, w) if case.trajectory.kind == "circle" else (w, 2.0 * w)
+
+
+def periodic_overrides(case: PeerCase) -> dict[str, Any]:
+    """``tuned_hummingbird`` with eq 49's internal-model filter in x and y at the case's
+    disturbance frequencies (``periodic_frequencies_rad_s``): the variant a user picks for a
+    periodic disturbance of known frequency (docs/control.md). T, lambda, k, b as tuned; Q 1."""
+    wx, wy = periodic_frequencies_rad_s(case)
+    return {
+        "x.omega_rad_s": wx,
+        "x.filter": "internal_model",
+        "y.omega_rad_s": wy,
+        "y.filter": "internal_model",
+    }
+
+
+PERIODIC_LABEL = "tuned + eq 49 at the disturbance frequency"
+
+#: (column label, parameter-set name, overrides or a function of the case giving them) for
+#: flightstack's columns
+PEER_COLUMNS: tuple[tuple[str, str, dict[str, Any] | Callable[[PeerCase], dict[str, Any]]], ...] = (
     ("UDE paper set, paper ff", "paper", {}),
     ("UDE paper set, physical ff", "paper", {"feedforward": "physical"}),
     ("UDE tuned_hummingbird (full ff)", "tuned_hummingbird", {}),
     ("tracking PID (tuned gains)", "tuned_hummingbird", {"position_law": "pid"}),
+    (PERIODIC_LABEL, "tuned_hummingbird", periodic_overrides),
 )
 
 
-def peer_controllers() -> list[tuple[str, Any]]:
-    """``[("RotorPy SE3", "se3"), (label, ControlParams scaled to the peer), ...]``."""
+def peer_controllers(
+    case: PeerCase | None = None, columns: tuple[str, ...] | None = None
+) -> list[tuple[str, Any]]:
+    """``[("RotorPy SE3", "se3"), (label, ControlParams scaled to the peer), ...]`` for ``case``
+    (a column whose overrides depend on the case is left out without one); ``columns``: only
+    these labels."""
     from flightstack.control.params import NOMINAL_HUMMINGBIRD, PARAM_SETS, get_params
 
     nominal = peer_nominal()
@@ -464,7 +499,13 @@ def peer_controllers() -> list[tuple[str, Any]]:
     for label, name, ov in PEER_COLUMNS:
         if name not in PARAM_SETS:
             continue
+        if callable(ov):
+            if case is None:
+                continue
+            ov = ov(case)
         out.append((label, scaled_for_vehicle(get_params(name, ov), NOMINAL_HUMMINGBIRD, nominal)))
+    if columns is not None:
+        out = [c for c in out if c[0] in columns]
     return out
 
 
@@ -474,13 +515,17 @@ def peer_table(
     sensors: bool = False,
     seconds: float | None = None,
     progress: Callable[[str], None] | None = None,
+    columns: tuple[str, ...] | None = None,
 ) -> dict[str, Any]:
-    """Every case x controller; ``{"columns": [...], "rows": [{"case", "rmse_mm": {col: mm}}]}``."""
-    ctrls = peer_controllers()
+    """Every case x controller (``columns``: only these labels);
+    ``{"columns": [...], "rows": [{"case", "rmse_mm": {col: mm}}]}``."""
+    labels: list[str] = []
     rows = []
     t0 = time.perf_counter()
     for case in cases:
         row: dict[str, Any] = {"case": case.name, "rmse_mm": {}, "saturated_frac": {}}
+        ctrls = peer_controllers(case, columns)
+        labels += [c[0] for c in ctrls if c[0] not in labels]
         for label, ctrl in ctrls:
             r = fly_peer_case(case, ctrl, sensors=sensors, seconds=seconds)
             row["rmse_mm"][label] = 1000.0 * r["rmse_3d_m"]
@@ -489,7 +534,7 @@ def peer_table(
                 progress(f"{case.name} | {label}: {1000.0 * r['rmse_3d_m']:.1f} mm")
         rows.append(row)
     return {
-        "columns": [c[0] for c in ctrls],
+        "columns": labels,
         "rows": rows,
         "sensors": "RotorPy IMU + motion capture" if sensors else "perfect state",
         "wall_s": time.perf_counter() - t0,
@@ -574,6 +619,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--seconds", type=float, default=None, help="flight length (default 40 s)")
     ap.add_argument("--quick", action="store_true", help="first two cases, 20 s (a smoke run)")
+    ap.add_argument(
+        "--columns",
+        default=None,
+        help="fly only these columns (comma-separated labels; RotorPy SE3 is one) and print them",
+    )
     args = ap.parse_args(argv)
     try:
         import rotorpy  # noqa: F401
@@ -586,15 +636,29 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
+    columns = None
+    if args.columns is not None:
+        known = ["RotorPy SE3", *(c[0] for c in PEER_COLUMNS)]
+        columns = tuple(c.strip() for c in args.columns.split(",") if c.strip())
+        bad = [c for c in columns if c not in known]
+        if bad or not columns:
+            print(f"bench-peer: --columns: unknown {bad or args.columns!r}; one of {known}", file=sys.stderr)
+            return 2
+        if args.markdown:
+            print(
+                "bench-peer: --columns does not write --markdown (the table would be partial)",
+                file=sys.stderr,
+            )
+            return 2
     cases = PEER_CASES[:2] if args.quick else PEER_CASES
     seconds = 20.0 if args.quick else args.seconds
 
     def say(msg: str) -> None:
         print(msg, file=sys.stderr, flush=True)
 
-    tables = [peer_table(cases, seconds=seconds, progress=say)]
+    tables = [peer_table(cases, seconds=seconds, progress=say, columns=columns)]
     if args.sensors:
-        tables.append(peer_table(cases, sensors=True, seconds=seconds, progress=say))
+        tables.append(peer_table(cases, sensors=True, seconds=seconds, progress=say, columns=columns))
     cmd = "make bench-peer" if not args.quick else "python -m flightstack.bench_peer --quick"
     section = render_markdown(tables, cmd)
     print(section)

@@ -138,9 +138,9 @@ def fly(flight: CostFlight, seed: int, log_root: str | None = None) -> dict[str,
             out["integrity_trip"] = trip
             fs, land = first_failsafe_and_landing(str(log_path))
             if out["failed"] and fs is not None and land is not None and fs > land + 1.0:
-                # a trouble after the landing reference reached the ground (the land detector on
-                # an off-nominal vehicle: docs/control.md) is not the tracking under test
-                out["failed"] = False
+                # trouble after the landing reference reached the ground (a touchdown the land
+                # detector never confirms: docs/control.md) is marked, and counts as a failure:
+                # the landing is part of what a set must fly
                 out["landing_trouble"] = True
             if (
                 flight.kind == "drop"

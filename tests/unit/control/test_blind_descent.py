@@ -107,3 +107,20 @@ def test_no_imu_and_no_sonar_holds_the_hover_thrust() -> None:
     for k in range(1, 50):
         cmd = bd.step(k * DT, _imu(0.0, G_M_S2), None, False, HOVER_N, imu_fresh=False)
     assert cmd is not None and abs(cmd.thrust_n - HOVER_N) < 1e-9
+
+
+def test_the_trim_fades_to_level_once_the_vehicle_must_be_down() -> None:
+    """A held tilt on the ground is an attitude error the attitude loop winds into its torque
+    limit (the vehicle rocks, the land detector never confirms): once the ground push starts
+    the trim fades to level, and comes back if the vehicle moves down again."""
+    bd = BlindDescent()
+    for k in range(400):
+        bd.observe_command(k * DT, 0.1, -0.05)
+    bd.start(4.0, _imu(4.0, G_M_S2), 0.0, 0.2)
+    t, rolls = 4.0, []
+    for _ in range(400):  # on the floor at rest: 1 g, the sonar at its minimum
+        t += DT
+        rolls.append(bd.step(t, _imu(t, G_M_S2), RangeSample(round(t, 1), 0.25), True, HOVER_N).roll_rad)
+    assert abs(rolls[0] - 0.1) < 0.01  # flying the trim while it may still be in the air
+    assert rolls[-1] == 0.0  # level on the ground
+    assert max(abs(a - b) for a, b in zip(rolls, rolls[1:], strict=False)) < 0.02  # faded, no step
