@@ -30,6 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from flightstack.core.errors import ConfigError
+
 # The paper set's hover command noise with the default sensors (``paper`` with the physical
 # feed-forward on the payload-drop flight, seed 1: 1.53e-3 rad, 0.028 N): normalises the noise term.
 NOISE_TILT_REF_RAD = 1.5e-3
@@ -49,13 +51,29 @@ class CostFlight:
     max_duration_s: float
 
 
+def _base_set(values: dict[str, Any]) -> str:
+    """The named set a candidate's mission starts from. A mission's overrides are per axis only,
+    so a top-level value other than the feed-forward (a mission key) reaches the flight only
+    through a set that has it: ``paper`` for none, ``tuned_hummingbird`` for its ground hold
+    (every per-axis value the search moves or fixes is overridden, so nothing else of it flies)."""
+    from flightstack.control.params import PARAM_SETS
+
+    top = {k: v for k, v in values.items() if "." not in k and k != "feedforward"}
+    if not top:
+        return "paper"
+    tuned = PARAM_SETS.get("tuned_hummingbird")
+    if tuned is not None and all(getattr(tuned, k, None) == v for k, v in top.items()):
+        return "tuned_hummingbird"
+    raise ConfigError(
+        f"a mission cannot carry {sorted(top)} (overrides are per axis); the tuned_hummingbird set "
+        "must have the same values",
+        where="flightstack/tune/space.py FIXED",
+    )
+
+
 def _controller_yaml(values: dict[str, Any], position_law: str) -> str:
-    # per-axis entries and the numeric top-level ones (the ground hold); strings are mission keys
-    entries = {
-        k: float(v)
-        for k, v in values.items()
-        if "." in k or (isinstance(v, int | float) and not isinstance(v, bool))
-    }
+    entries = {k: float(v) for k, v in values.items() if "." in k}
+    base = _base_set(values)
     if position_law == "pid":
         # the tracking PID of each UDE channel, as the named set carries it
         from flightstack.control.params import params_from_values
@@ -68,7 +86,7 @@ def _controller_yaml(values: dict[str, Any], position_law: str) -> str:
     ov = ", ".join(f"{k}: {v!r}" for k, v in sorted(entries.items()))
     ff = values.get("feedforward", "full")
     return (
-        f"controller: {{position: {position_law}, attitude: ude, params: paper, feedforward: {ff},"
+        f"controller: {{position: {position_law}, attitude: ude, params: {base}, feedforward: {ff},"
         f" overrides: {{{ov}}}}}\n"
     )
 

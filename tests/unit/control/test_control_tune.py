@@ -177,3 +177,18 @@ def test_bench_peer_section_is_replaced_in_place_and_survives_make_bench(tmp_pat
     assert text.startswith("# Benchmarks\n\nbody\n")
     rerun = with_kept_section(str(doc), "# Benchmarks (re-run)\n")
     assert rerun.startswith("# Benchmarks (re-run)\n") and "new table" in rerun
+
+
+def test_candidate_missions_carry_the_ground_hold_through_the_tuned_set() -> None:
+    """A mission's overrides are per axis: the fixed ground hold reaches a candidate's flights
+    only through a set that has it, and a value no set has is refused, not silently dropped."""
+    from flightstack.control.params import PARAM_SETS
+    from flightstack.core.errors import ConfigError
+
+    assert flights._base_set({"feedforward": "physical"}) == "paper"
+    vals = space.values_of(space.start_vector())
+    if "tuned_hummingbird" in PARAM_SETS:
+        assert flights._base_set(vals) == "tuned_hummingbird"
+        assert "params: tuned_hummingbird" in flights.cost_flights(vals)[0].yaml
+    with pytest.raises(ConfigError):
+        flights._base_set({**vals, "ground_hold_depth_m": 0.5})
