@@ -461,19 +461,14 @@ def periodic_frequencies_rad_s(case: PeerCase) -> tuple[float, float]:
 
 
 def periodic_overrides(case: PeerCase) -> dict[str, Any]:
-    """``tuned_hummingbird`` with eq 49's internal-model filter in x and y at the case's
-    disturbance frequencies (``periodic_frequencies_rad_s``): the variant a user picks for a
-    periodic disturbance of known frequency (docs/control.md). T, lambda, k, b as tuned; Q 1."""
+    """``tuned_hummingbird_periodic`` (``flightstack.control.variants``: eq 49's internal-model
+    filter in x and y) at the case's disturbance frequencies (``periodic_frequencies_rad_s``):
+    what a user picks for a periodic disturbance of known frequency (docs/control.md)."""
     wx, wy = periodic_frequencies_rad_s(case)
-    return {
-        "x.omega_rad_s": wx,
-        "x.filter": "internal_model",
-        "y.omega_rad_s": wy,
-        "y.filter": "internal_model",
-    }
+    return {"x.omega_rad_s": wx, "y.omega_rad_s": wy}
 
 
-PERIODIC_LABEL = "tuned + eq 49 at the disturbance frequency"
+PERIODIC_LABEL = "tuned_hummingbird_periodic (eq 49 at the disturbance frequency)"
 
 #: (column label, parameter-set name, overrides or a function of the case giving them) for
 #: flightstack's columns
@@ -482,7 +477,7 @@ PEER_COLUMNS: tuple[tuple[str, str, dict[str, Any] | Callable[[PeerCase], dict[s
     ("UDE paper set, physical ff", "paper", {"feedforward": "physical"}),
     ("UDE tuned_hummingbird (full ff)", "tuned_hummingbird", {}),
     ("tracking PID (tuned gains)", "tuned_hummingbird", {"position_law": "pid"}),
-    (PERIODIC_LABEL, "tuned_hummingbird", periodic_overrides),
+    (PERIODIC_LABEL, "tuned_hummingbird_periodic", periodic_overrides),
 )
 
 

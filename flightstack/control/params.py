@@ -327,6 +327,9 @@ def _register_tuned() -> None:
         return
     for name, entry in TUNED_SETS.items():
         PARAM_SETS[name] = params_from_values(dict(entry["values"]))
+    from flightstack.control.variants import register  # named variants of the tuned sets
+
+    register(PARAM_SETS)
 
 
 def _coerce(key: str, old: Any, value: Any) -> Any:

@@ -56,3 +56,16 @@ def test_short_circle_paper_and_se3_fly_finite_and_paper_lags() -> None:
     assert not se3["diverged"] and not paper["diverged"]
     assert 0.005 < se3["rmse_3d_m"] < 0.05
     assert paper["rmse_3d_m"] > se3["rmse_3d_m"]  # the paper's soft gains and weak feed-forward
+
+
+@pytest.mark.long  # two 20 s flights of RotorPy's dynamics in Python: minutes on a loaded machine
+def test_periodic_variant_below_half_of_se3_in_the_sinusoidal_wind() -> None:
+    """Issue 18's periodic-disturbance target: eq 49 at the wind's frequencies against SE3."""
+    base = next(c for c in bp.PEER_CASES if c.wind == "sinusoid")
+    case = bp.PeerCase(base.name, base.trajectory, wind="sinusoid", wind_m_s=base.wind_m_s,
+                       wind_hz=base.wind_hz, seconds=20.0)  # fmt: skip
+    se3 = bp.fly_peer_case(case, "se3")
+    ((label, ctrl),) = bp.peer_controllers(case, (bp.PERIODIC_LABEL,))
+    var = bp.fly_peer_case(case, ctrl)
+    assert not var["diverged"]
+    assert var["rmse_3d_m"] < 0.5 * se3["rmse_3d_m"], (var["rmse_3d_m"], se3["rmse_3d_m"])
