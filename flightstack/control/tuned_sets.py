@@ -15,6 +15,7 @@ TUNED_SETS: dict[str, dict[str, Any]] = {
             "commit": "281fc73",
             "cost": 2.8722,
             "evaluations": 24,
+            "fixed_added_after": "ground_hold_depth_m 0.02 (space.py FIXED, not searched)",
             "optimizer": "scipy.optimize.minimize Nelder-Mead (flightstack/tune/optimize.py)",
             "seed": 1,
             "start_cost": 3.0039,
