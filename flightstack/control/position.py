@@ -281,7 +281,7 @@ class PositionController:
                 # on the ground in a landing: level, x and y frozen (see the module docstring)
                 self._held = True
                 self._a_prev = None
-                yaw_h = (ryaw + math.pi) % TWO_PI - math.pi
+                yaw_h = wrap_pi(ryaw)
                 return PositionOutput(
                     0.0, 0.0, yaw_h, f, cx.lumped_estimate, cy.lumped_estimate, cz.lumped_estimate, True
                 )
