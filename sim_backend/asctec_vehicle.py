@@ -4,16 +4,16 @@
 pseudo-terminal and prints the slave's path as the first line of standard output (flushed), so a
 test or a user can point ``--backend asctec:PATH`` at it.
 
-What it emulates (protocols.md A; codecs in :mod:`drivers.asctec_ll` / :mod:`drivers.asctec_hl`):
+What it emulates (docs/asctec.md; codecs in :mod:`drivers.asctec_ll` / :mod:`drivers.asctec_hl`):
 
 - LL: answers ``>*>p`` polls with framed LL_STATUS, IMU_CALCDATA, RC_DATA and CONTROLLER_OUTPUT
   (CRC16, AscTec seed) in bit order, acknowledges ``>*>di`` commands with ``>a`` 0x17 ``a<`` and
   applies them per axis (ctrl bits) while the RC serial-enable switch allows it; a ``di`` keeps
-  acting for ``LL_CMD_HOLD_S`` (the real LL's timeout is undocumented; protocols.md A.7).
+  acting for ``LL_CMD_HOLD_S`` (the real LL's timeout is undocumented).
 - HL (ETH firmware, ``asctec_hl_firmware/sdk.c``): autobaud byte, acknowledged packets,
   subscription periods, STATUS every 0.5 s, CONFIG axis-enable bits, CONTROL_LL with the
   firmware's validity counter (3 windows of 100 ms to engage, 3 to fall back), MOTORS start/stop
-  by the stick sequence for at most 1.5 s.
+  by the stick sequence for at most 1.5 s (:mod:`sim_backend.asctec_hl_fw`).
 - The LL itself on the simulated plant: the plant's own attitude controller
   (:meth:`sim_backend.sim.Simulation.command_attitude`) flies the stick-equivalent angles, yaw
   rate and collective (0..4095 -> 0..full nominal thrust, linear); motors toggle with thrust 0 +
@@ -22,7 +22,7 @@ What it emulates (protocols.md A; codecs in :mod:`drivers.asctec_ll` / :mod:`dri
 - A safety pilot on the RC: the serial-enable switch (scripted by ``pilot_script``, toggled by
   SIGUSR1), and, when in charge, a pilot who holds the height and damps drift (on truth, like a
   person watching the vehicle), flying any scripted stick deflections on top. Its sticks are what
-  RC_DATA reports.
+  RC_DATA reports (:mod:`sim_backend.asctec_pilot`).
 - Serial command timeout (the host stopped sending while it had control, in the air): the LL
   hands the vehicle to the RC pilot. With a pilot script the pilot holds height as above; with
   none (no pilot scripted, no switch ever moved) the emulated pilot lands it: level, heading
@@ -30,9 +30,11 @@ What it emulates (protocols.md A; codecs in :mod:`drivers.asctec_ll` / :mod:`dri
   after touchdown; serial control is not accepted again until the motors are off (the pilot
   has the vehicle). The report's ``auto_land`` lists ``[start, motors off]`` (monotonic s).
 - Link pacing: a pty ignores the baud rate, so bytes leave and are taken in no faster than the
-  8N1 line rate (``baud / 10`` bytes/s, 16-byte FIFO bursts); the bandwidth limits are real.
+  8N1 line rate (``baud / 10`` bytes/s, 16-byte FIFO bursts); the bandwidth limits are real
+  (:mod:`sim_backend.paced_port`).
 - With ``flow_url`` the simulated PX4FLOW goes out as MAVLink OPTICAL_FLOW_RAD + DISTANCE_SENSOR
-  (cm) + a 1 Hz heartbeat from sysid 81 / compid 50 (protocols.md B.1, B.3).
+  (cm) + a 1 Hz heartbeat from sysid 81 / compid 50, as the PX4 vehicle sends it
+  (:mod:`sim_backend.px4flow_out`).
 
 Pilot script: ``(t_s, action)`` pairs or objects with ``t_s``/``action`` (a mission's ``pilot:``
 actions); ``t_s`` counts from the first motor start (so scripts line up with mission time).
@@ -41,38 +43,61 @@ Actions: ``serial_enable_off``/``serial_enable_on`` (aliases ``take_over``/``rel
 ``rc_loss``/``rc_restore`` (aliases ``rc_lost``/``rc_restored``), ``unplug`` (alias ``die``: the port
 closes, as if the cable was pulled), ``start_switch_on``/``start_switch_off`` (the pilot's mission
 start switch on ``start_switch_channel``, 7 by default, also flipped by ``--start-switch-file``:
-:mod:`sim_backend.start_switch`).
-"""
+:mod:`sim_backend.start_switch`). Parsing and the script's clock: :mod:`sim_backend.pilot_script`.
 
+This module is the emulator's loop and the LL itself (motors, serial enable and timeout,
+emergency, the attitude commands on the plant); the report is :mod:`sim_backend.asctec_report`.
+The names that moved to those modules are importable from here too.
+"""
 from __future__ import annotations
 
 import argparse
 import contextlib
-import errno
 import json
 import logging
 import math
-import os
-import select
 import signal
 import sys
 import threading
 import time
-import tty
-from collections import deque
 from collections.abc import Iterable
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from drivers import asctec_hl as hl
 from drivers import asctec_ll as ll
-from flightstack.core.errors import ConfigError
-from flightstack.core.types import FlowSample, ImuSample, RangeSample
+from flightstack.core.errors import BackendUnreachable, ConfigError
+from flightstack.core.types import ImuSample
+from sim_backend.asctec_hl_fw import HlFirmware, hl_default_imu_ms  # noqa: F401  (re-exported)
+from sim_backend.asctec_pilot import (  # noqa: F401  (re-exported: the pilot's public names)
+    EMERGENCY_DESCENT_M_S,
+    PILOT_KD_1_S,
+    PILOT_KI_1_S3,
+    PILOT_KP_1_S2,
+    PILOT_KV_1_S,
+    PILOT_MAX_CLIMB_M_S,
+    PILOT_MAX_TILT_RAD,
+    PILOT_MAX_YAW_RATE_RAD_S,
+    PILOT_TILT_LIMIT_RAD,
+    LlSticks,
+    SafetyPilot,
+    thrust_cmd_to_n,
+    thrust_n_to_cmd,
+)
+from sim_backend.asctec_report import EmulatorReport
 from sim_backend.config import SimConfig, default_sim_config
 from sim_backend.link_flood import FloodSpec, SerialFlood
+from sim_backend.paced_port import FIFO_BURST_B, PacedPort  # noqa: F401  (re-exported)
+from sim_backend.pilot_script import PilotStep, PilotVocabulary, ScriptedPilot, parse_pilot_script
 from sim_backend.process import run_with_signals
+from sim_backend.px4flow_out import (  # noqa: F401  (re-exported)
+    FLOW_COMPID,
+    FLOW_SENSOR_ID,
+    FLOW_SYSID,
+    HEARTBEAT_PERIOD_S,
+    SimPx4Flow,
+)
 from sim_backend.sim import Simulation
 from sim_backend.start_switch import DEFAULT_CHANNEL as DEFAULT_START_SWITCH_CHANNEL
 from sim_backend.start_switch import SwitchFile, check_channel
@@ -86,22 +111,8 @@ TOGGLE_HOLD_S = 0.3  # thrust 0 + full yaw held this long toggles the motors (em
 TOGGLE_YAW_MIN = 2000  # |yaw stick| counted as full deflection
 TOGGLE_YAW_RELEASE = 1000  # below this the stick counts as released (one toggle per hold)
 TOGGLE_THRUST_MAX = 50  # "thrust stick at minimum"
-EMERGENCY_DESCENT_M_S = 0.5
 EMERGENCY_MOTORS_OFF_S = 1.0  # on the ground this long in emergency -> motors off
 LOOP_PERIOD_S = 0.001
-FIFO_BURST_B = 16  # an idle UART banks at most one FIFO's worth of line time
-PILOT_MAX_TILT_RAD = math.radians(20.0)
-PILOT_MAX_YAW_RATE_RAD_S = math.radians(90.0)
-PILOT_MAX_CLIMB_M_S = 1.0
-PILOT_KP_1_S2 = 3.0
-PILOT_KD_1_S = 3.0
-PILOT_KI_1_S3 = 1.0
-PILOT_KV_1_S = 0.8  # horizontal velocity damping (tilt per m/s, x g)
-PILOT_TILT_LIMIT_RAD = 0.2
-FLOW_SYSID = 81  # PX4FLOW firmware defaults (protocols.md B.1)
-FLOW_COMPID = 50
-FLOW_SENSOR_ID = 77
-HEARTBEAT_PERIOD_S = 1.0
 CPU_LOAD_HZ = 1000  # LL_STATUS.cpu_load: controller cycles per second
 
 PILOT_ACTIONS = (
@@ -122,55 +133,12 @@ _ALIASES = {
     "rc_restored": "rc_restore",
     "die": "unplug",
 }
-
-
-@dataclass(frozen=True, slots=True)
-class PilotStep:
-    t_s: float
-    action: str
-    sticks: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.5)
+PILOT_VOCABULARY = PilotVocabulary(PILOT_ACTIONS, _ALIASES, label="AscTec ")
 
 
 def normalize_pilot_script(script: Iterable[Any] | None) -> tuple[PilotStep, ...]:
     """``(t_s, action)`` tuples or objects with ``t_s``/``action`` -> sorted steps (ConfigError on bad)."""
-    steps: list[PilotStep] = []
-    for item in script or ():
-        if isinstance(item, PilotStep):
-            steps.append(item)
-            continue
-        if isinstance(item, tuple | list) and len(item) == 2:
-            t_s, action = float(item[0]), str(item[1])
-            attr = None
-        else:
-            t_s, action = float(item.t_s), str(item.action)
-            attr = (
-                float(getattr(item, "roll_norm", 0.0)),
-                float(getattr(item, "pitch_norm", 0.0)),
-                float(getattr(item, "yaw_norm", 0.0)),
-                float(getattr(item, "throttle_norm", 0.5)),
-            )
-        if not math.isfinite(t_s):
-            raise ConfigError(f"pilot action time must be finite, got {t_s!r}", "pilot")
-        kind, _, arg = action.partition(":")
-        kind = _ALIASES.get(kind.strip().lower(), kind.strip().lower())
-        if kind not in PILOT_ACTIONS:
-            raise ConfigError(
-                f"unknown AscTec pilot action {action!r}; one of {', '.join(PILOT_ACTIONS)}", "pilot"
-            )
-        sticks = (0.0, 0.0, 0.0, 0.5)
-        if kind == "sticks":
-            if arg:
-                parts = [float(v) for v in arg.split(",")]
-                if len(parts) != 4:
-                    raise ConfigError(f"sticks needs roll,pitch,yaw,throttle: {action!r}", "pilot")
-                sticks = (parts[0], parts[1], parts[2], parts[3])
-            elif attr is not None:
-                sticks = attr
-            c = [min(1.0, max(-1.0, v)) if math.isfinite(v) else 0.0 for v in sticks[:3]]
-            thr = min(1.0, max(0.0, sticks[3])) if math.isfinite(sticks[3]) else 0.5
-            sticks = (c[0], c[1], c[2], thr)
-        steps.append(PilotStep(t_s, kind, sticks))
-    return tuple(sorted(steps, key=lambda s: s.t_s))
+    return parse_pilot_script(script, PILOT_VOCABULARY)
 
 
 def _imu_fields(imu: ImuSample, tr: Any) -> dict[str, float]:
@@ -192,202 +160,6 @@ def _imu_fields(imu: ImuSample, tr: Any) -> dict[str, float]:
 
 def _wrap(a: float) -> float:
     return ll.wrap_pi(a)
-
-
-class _FlowLink:
-    """The simulated PX4FLOW on a MAVLink link (pymavlink, MAVLink 2 common dialect)."""
-
-    def __init__(self, url: str) -> None:
-        from pymavlink import mavutil
-        from pymavlink.dialects.v20 import common as mavlink2
-
-        self._m2 = mavlink2
-        try:
-            conn = mavutil.mavlink_connection(
-                url, source_system=FLOW_SYSID, source_component=FLOW_COMPID, autoreconnect=False
-            )
-        except (OSError, ValueError) as exc:
-            raise ConfigError(f"cannot open flow link {url!r}: {exc}", "--flow") from exc
-        conn.mav = mavlink2.MAVLink(conn, srcSystem=FLOW_SYSID, srcComponent=FLOW_COMPID)
-        self._conn = conn
-        self._last_range: RangeSample | None = None
-        self._next_hb_s = 0.0
-        self.sent = 0
-        self.errors = 0
-
-    def _send(self, msg: Any) -> None:
-        try:
-            self._conn.mav.send(msg)
-            self.sent += 1
-        except OSError:
-            # nobody listening yet (ECONNREFUSED on loopback UDP): like a camera on an unplugged port
-            self.errors += 1
-
-    def emit(self, t_s: float, flows: list[FlowSample], ranges: list[RangeSample]) -> None:
-        m2 = self._m2
-        for r in ranges:
-            cm = round(r.distance_m * 100.0) if math.isfinite(r.distance_m) and r.distance_m > 0 else 0
-            self._send(
-                m2.MAVLink_distance_sensor_message(
-                    int(r.timestamp_s * 1000.0) & 0xFFFFFFFF,
-                    round(r.min_distance_m * 100),
-                    round(r.max_distance_m * 100),
-                    max(0, min(cm, 65535)),
-                    m2.MAV_DISTANCE_SENSOR_ULTRASOUND,
-                    0,
-                    m2.MAV_SENSOR_ROTATION_PITCH_270,
-                    255,
-                )
-            )
-            self._last_range = r
-        for f in flows:
-            rng = self._last_range
-            dt_dist = int(max(0.0, f.timestamp_s - rng.timestamp_s) * 1e6) if rng is not None else 0
-            self._send(
-                m2.MAVLink_optical_flow_rad_message(
-                    int(f.timestamp_s * 1e6),
-                    FLOW_SENSOR_ID,
-                    round(f.integration_time_s * 1e6),
-                    f.integrated_x_rad,
-                    f.integrated_y_rad,
-                    f.integrated_xgyro_rad,
-                    f.integrated_ygyro_rad,
-                    f.integrated_zgyro_rad,
-                    2500,
-                    int(f.quality),
-                    dt_dist,
-                    f.distance_m if f.distance_m > 0 else -1.0,
-                )
-            )
-        if t_s >= self._next_hb_s:
-            self._next_hb_s = t_s + HEARTBEAT_PERIOD_S
-            self._send(
-                m2.MAVLink_heartbeat_message(
-                    m2.MAV_TYPE_GENERIC, m2.MAV_AUTOPILOT_INVALID, 0, 0, m2.MAV_STATE_ACTIVE, 3
-                )
-            )
-
-    def close(self) -> None:
-        with contextlib.suppress(OSError):
-            self._conn.close()
-
-
-class _PacedPort:
-    """A pty master or a real serial port, with both directions paced to 8N1 at ``baud``."""
-
-    def __init__(self, port: str | None, baud: int) -> None:
-        self.baud = baud
-        self._bps = baud / 10.0
-        self._serial: Any = None
-        self._slave_fd: int | None = None
-        if port is None:
-            master, slave = os.openpty()
-            tty.setraw(slave)  # no echo, no line discipline: a byte pipe like a UART
-            os.set_blocking(master, False)
-            self.fd = master
-            self._slave_fd = slave  # kept open so the pty lives until we close the master
-            self.path = os.ttyname(slave)
-        else:
-            import serial
-
-            try:
-                self._serial = serial.Serial(port, baudrate=baud, timeout=0, write_timeout=0)
-            except (serial.SerialException, OSError) as exc:
-                raise ConfigError(f"cannot open serial port {port!r}: {exc}", "--asctec") from exc
-            self.fd = self._serial.fileno()
-            os.set_blocking(self.fd, False)
-            self.path = port
-        self.tx = bytearray()
-        self._rx_wire = bytearray()
-        self._tx_tokens = 0.0
-        self._rx_tokens = 0.0
-        self._t_last = time.monotonic()
-        self.rx_bytes = 0
-        self.tx_bytes = 0
-        self.max_tx_backlog_b = 0
-        self.closed = False
-        self.hangup = False
-
-    def pump(self, wait_s: float) -> bytes:
-        """Wait up to ``wait_s`` for I/O, move paced bytes both ways, return bytes 'received'."""
-        if self.closed:
-            time.sleep(wait_s)
-            return b""
-        now = time.monotonic()
-        dt = now - self._t_last
-        self._t_last = now
-        # A UART shifts bytes out back to back while its queue is non-empty, so credit for line
-        # time accrues without limit while bytes wait (a late loop iteration loses no bandwidth);
-        # an idle line banks at most one FIFO's worth.
-        self._tx_tokens = min(self._tx_tokens + dt * self._bps, len(self.tx) + FIFO_BURST_B)
-        self._rx_tokens = min(self._rx_tokens + dt * self._bps, len(self._rx_wire) + FIFO_BURST_B)
-        wfds = [self.fd] if self.tx and self._tx_tokens >= 1.0 else []
-        try:
-            r, w, _ = select.select([self.fd], wfds, [], wait_s)
-        except (OSError, ValueError):
-            self.hangup = True
-            return b""
-        if r:
-            try:
-                data = os.read(self.fd, 4096)
-                if data:
-                    self._rx_wire += data
-            except BlockingIOError:
-                pass
-            except OSError as exc:
-                # EIO on a pty master: the backend side has not opened it yet or closed it; both normal
-                if exc.errno != errno.EIO:
-                    self.hangup = True
-        if self.tx and self._tx_tokens >= 1.0:
-            n = min(len(self.tx), int(self._tx_tokens))
-            try:
-                k = os.write(self.fd, self.tx[:n])
-                del self.tx[:k]
-                self._tx_tokens -= k
-                self.tx_bytes += k
-            except BlockingIOError:
-                pass
-            except OSError as exc:
-                if exc.errno != errno.EIO:
-                    self.hangup = True
-        out = b""
-        if self._rx_wire and self._rx_tokens >= 1.0:
-            n = min(len(self._rx_wire), int(self._rx_tokens))
-            out = bytes(self._rx_wire[:n])
-            del self._rx_wire[:n]
-            self._rx_tokens -= n
-            self.rx_bytes += n
-        return out
-
-    def send(self, data: bytes) -> None:
-        self.tx += data
-        if len(self.tx) > self.max_tx_backlog_b:
-            self.max_tx_backlog_b = len(self.tx)
-
-    def close(self) -> None:
-        if self.closed:
-            return
-        self.closed = True
-        if self._serial is not None:
-            with contextlib.suppress(OSError):
-                self._serial.close()
-        else:
-            with contextlib.suppress(OSError):
-                os.close(self.fd)
-            if self._slave_fd is not None:
-                with contextlib.suppress(OSError):
-                    os.close(self._slave_fd)
-
-
-@dataclass(slots=True)
-class _Sticks:
-    """Stick-equivalent LL inputs: pitch/roll/yaw -2047..2047, thrust 0..4095; on the RC channels
-    pitch/roll/yaw are offsets from ``ll.RC_CENTER`` (2048, as the codec decodes them)."""
-
-    pitch: int = 0
-    roll: int = 0
-    yaw: int = 0
-    thrust: int = 0
 
 
 class AsctecVehicle:
@@ -433,26 +205,24 @@ class AsctecVehicle:
         self.mode = mode
         self.baud = baud
         self.duration_s = duration_s
-        self.script = deque(normalize_pilot_script(pilot_script))
+        self.script = ScriptedPilot(normalize_pilot_script(pilot_script))
         self.config = config if config is not None else default_sim_config(vehicle, sensors)
         self.sim = Simulation(self.config, np.random.default_rng(seed))
         self.stick = stick if stick is not None else ll.StickScaling()
         self.report_path = report_path
         self.toggle_hold_s = toggle_hold_s
-        nominal = self.config.vehicle
-        self._mass_nom_kg = nominal.mass_kg
-        self._full_thrust_n = nominal.max_total_thrust_n()
-        true = self.config.true_vehicle()
-        # the command (in nominal newtons, as the plant's firmware takes it) that holds the true
-        # vehicle in hover: what an experienced pilot's throttle stick sits at
-        self._pilot_hover_n = true.mass_kg * G_M_S2 * nominal.thrust_coeff_n_s2 / true.thrust_coeff_n_s2
+        self._full_thrust_n = self.config.vehicle.max_total_thrust_n()
+        self.pilot = SafetyPilot(
+            mass_nom_kg=self.config.vehicle.mass_kg,
+            hover_cmd_n=self._hover_cmd_n(),
+            full_thrust_n=self._full_thrust_n,
+            stick=self.stick,
+        )
         self.path: str | None = None
 
-        self._port: _PacedPort | None = None
-        self._flow: _FlowLink | None = None
+        self._port: PacedPort | None = None
+        self._flow: SimPx4Flow | None = None
         self._stop = threading.Event()
-        self._requests: deque[str] = deque()
-        self._lock = threading.Lock()
 
         # RC / pilot
         self.serial_switch_on = serial_enabled
@@ -464,13 +234,8 @@ class AsctecVehicle:
         #: tests: a bounded flood of garbage and hostile frames on the line (sim_backend.link_flood)
         self._flood = SerialFlood(FloodSpec.parse(flood), mode, baud) if flood else None
         self.rc_present = True
-        self._pilot_sticks_script = (0.0, 0.0, 0.0, 0.5)
-        self._z_hold_m = 0.0
-        self._pilot_iz = 0.0
-        self._pilot_in_charge_thrust = False
-        self._pilot = _Sticks()
         # a pilot who lands the vehicle when it is handed over by a serial timeout, unless scripted
-        self._pilot_scripted = bool(self.script)
+        self._pilot_scripted = self.script.pending
         self._host_had_control = False
         self._serial_timed_out = False
         self._auto_land = False
@@ -488,47 +253,38 @@ class AsctecVehicle:
         self._serial_active_t_s = -math.inf
         self._yaw_sp = self.config.yaw0_rad
         self._last_thrust_n = 0.0
-        self._applied = _Sticks()
+        self._applied = LlSticks()
 
-        # HL firmware state
-        self._sub = hl.Subscription(imu_ms=hl_default_imu_ms(), rc_ms=100)
-        self._axis_enable = 0
-        self._cmd_ll = (0, 0, 0, 0)
-        self._validity = hl.CmdValidity()
-        self._motor_state = -1
-        self._motor_state_t_s = 0.0
-        self._next_imu_s = 0.0
-        self._next_rc_s = 0.0
-        self._next_status_s = 0.0
-        self._hl_rx_packets = 0
-        self._hl_rx_good = 0
-
+        self.hl_fw = HlFirmware()  # the HL firmware (mode "hl")
         self._ll_parser = ll.LlDeviceParser()
-        self._hl_parser = hl.HlDeviceParser()
         self._imu: ImuSample | None = None
         self._battery_v = self.sim.battery_voltage_v
         self._t_s = 0.0
+        self.report = EmulatorReport(mode, baud)
+        self.rep = self.report.rep
 
-        # report
-        self.rep: dict[str, Any] = {
-            "mode": mode,
-            "baud": baud,
-            "polls": 0,
-            "commands": 0,
-            "releases": 0,
-            "acks_sent": 0,
-            "hl_packets": 0,
-            "motor_toggles": 0,
-            "switch_events": [],
-            "command_times_after_off": [],
-            "first_command_after_on": [],
-            "unplugged": False,
-            "auto_land": [],
-        }
-        self._t0_mono = time.monotonic()
-        self._off_since_s: float | None = None
-        self._last_cmd_after_off_s: float | None = None
-        self._first_cmd_after_on_pending: float | None = None
+    def _hover_cmd_n(self) -> float:
+        """The command (in nominal newtons, as the plant's firmware takes it) that holds the true
+        vehicle in hover: what an experienced pilot's throttle stick sits at."""
+        nominal, true = self.config.vehicle, self.config.true_vehicle()
+        return true.mass_kg * G_M_S2 * nominal.thrust_coeff_n_s2 / true.thrust_coeff_n_s2
+
+    # -- names the tests and the report read (kept from before the split)
+    @property
+    def _t0_mono(self) -> float:
+        return self.report.t0_mono
+
+    @property
+    def _pilot_in_charge_thrust(self) -> bool:
+        return self.pilot.in_charge_thrust
+
+    @property
+    def _motor_state(self) -> int:
+        return self.hl_fw.motor_state
+
+    @property
+    def _hl_parser(self) -> hl.HlDeviceParser:
+        return self.hl_fw.parser
 
     # ------------------------------------------------------------------ control (thread-safe)
     def stop(self) -> None:
@@ -536,17 +292,19 @@ class AsctecVehicle:
 
     def request(self, action: str) -> None:
         """Queue a pilot action (e.g. ``serial_enable_toggle`` from SIGUSR1)."""
-        with self._lock:
-            self._requests.append(action)
-            self._pilot_scripted = True  # someone is at the sticks
+        self.script.request(action)
+        self._pilot_scripted = True  # someone is at the sticks
 
     # ------------------------------------------------------------------ lifecycle
     def open(self) -> str:
         """Create/open the port (and the flow link); returns the device path."""
-        self._port = _PacedPort(self.port_name, self.baud)
+        self._port = PacedPort(self.port_name, self.baud)
         self.path = self._port.path
         if self.flow_url:
-            self._flow = _FlowLink(self.flow_url)
+            try:
+                self._flow = SimPx4Flow.open(self.flow_url)
+            except BackendUnreachable as exc:
+                raise ConfigError(str(exc), "--flow") from exc
         return self.path
 
     def run(self) -> int:
@@ -556,7 +314,7 @@ class AsctecVehicle:
         port = self._port
         assert port is not None
         t0 = time.monotonic()
-        self._t0_mono = t0
+        self.report.t0_mono = t0
         try:
             while not self._stop.is_set():
                 now = time.monotonic() - t0
@@ -598,8 +356,8 @@ class AsctecVehicle:
 
     def _write_report(self) -> None:
         port = self._port
-        rep = dict(self.rep)
-        rep.update(
+        t0 = self._t0_mono
+        rep = self.report.final(
             {
                 "t_end_s": self._t_s,
                 "rx_bytes": port.rx_bytes if port else 0,
@@ -607,19 +365,14 @@ class AsctecVehicle:
                 "max_tx_backlog_b": port.max_tx_backlog_b if port else 0,
                 "parser": _stats_dict(self._ll_parser.stats if self.mode == "ll" else self._hl_parser.stats),
                 "motors_first_on_mono_s": (
-                    self._motors_first_on_s + self._t0_mono if self._motors_first_on_s is not None else None
+                    self._motors_first_on_s + t0 if self._motors_first_on_s is not None else None
                 ),
-                "t0_mono_s": self._t0_mono,
+                "t0_mono_s": t0,
                 "truth_end": list(self.sim.truth().pos_ned_m),
                 "flow_sent": self._flow.sent if self._flow else 0,
                 "flood": self._flood.report() if self._flood is not None else None,
             }
         )
-        if self._off_since_s is not None:
-            rep["command_times_after_off"] = [
-                *rep["command_times_after_off"],
-                [self._off_since_s, self._last_cmd_after_off_s],
-            ]
         with contextlib.suppress(OSError), open(self.report_path, "w") as f:  # type: ignore[arg-type]
             json.dump(rep, f)
 
@@ -633,21 +386,8 @@ class AsctecVehicle:
                 self._on_hl_packet(p, now)
 
     def _note_command(self, ctrl: int, now: float, *, count_release: bool = True) -> None:
-        if ctrl & ll.CTRL_ALL_AXES:
-            self.rep["commands"] += 1
-            mono = now + self._t0_mono
-            if self.rep.get("command_first_mono_s") is None:
-                self.rep["command_first_mono_s"] = mono
-            self.rep["command_last_mono_s"] = mono
-            if not self._serial_enabled():
-                self._last_cmd_after_off_s = now + self._t0_mono
-            elif self._first_cmd_after_on_pending is not None:
-                self.rep["first_command_after_on"].append(
-                    [self._first_cmd_after_on_pending, now + self._t0_mono]
-                )
-                self._first_cmd_after_on_pending = None
-        elif count_release:
-            self.rep["releases"] += 1
+        enabled = self._serial_enabled()
+        self.report.note_command(ctrl, now, serial_enabled=enabled, count_release=count_release)
 
     def _on_ll_message(self, m: ll.LlDeviceMessage, now: float) -> None:
         port = self._port
@@ -707,26 +447,13 @@ class AsctecVehicle:
         port = self._port
         assert port is not None
         self.rep["hl_packets"] += 1
-        self._hl_rx_packets += 1
-        self._hl_rx_good += 1
-        pid = p.packet_id
-        if pid == hl.HLI_PACKET_ID_CONTROL_LL:
-            self._cmd_ll = hl.decode_control_ll(p.payload)
-            self._validity.on_command()
-            self._note_command(self._axis_enable, now, count_release=False)
-        elif pid == hl.HLI_PACKET_ID_MOTORS:
-            self._motor_state = 1 if p.payload[0] else 0
-            self._motor_state_t_s = now
-        elif pid == hl.HLI_PACKET_ID_SUBSCRIPTION:
-            self._sub = hl.Subscription.unpack(p.payload)
-            self._next_imu_s = self._next_rc_s = now
-        elif pid == hl.HLI_PACKET_ID_CONFIG:
-            cfg = hl.HlConfig.unpack(p.payload)
-            if cfg.axis_enable == 0 and self._axis_enable:
-                self.rep["releases"] += 1
-            self._axis_enable = cfg.axis_enable & 0x3F
-        if p.wants_ack:
-            port.send(hl.encode_device_packet(hl.HLI_PACKET_ID_ACK, hl.pack_ack(pid)))
+        res = self.hl_fw.on_packet(p, now)
+        if res.command:
+            self._note_command(self.hl_fw.axis_enable, now, count_release=False)
+        if res.released:
+            self.rep["releases"] += 1
+        if res.ack is not None:
+            port.send(res.ack)
             self.rep["acks_sent"] += 1
 
     # ------------------------------------------------------------------ vehicle state
@@ -749,7 +476,7 @@ class AsctecVehicle:
     def _rc_channels(self) -> tuple[int, ...]:
         if not self.rc_present:
             return (0,) * 8
-        p = self._pilot
+        p = self.pilot.sticks
         ch = [
             ll.RC_CENTER + p.pitch,
             ll.RC_CENTER + p.roll,
@@ -777,10 +504,10 @@ class AsctecVehicle:
         }
 
     def _thrust_cmd_to_n(self, cmd: int) -> float:
-        return max(0, min(ll.THRUST_MAX_CMD, cmd)) / ll.THRUST_MAX_CMD * self._full_thrust_n
+        return thrust_cmd_to_n(cmd, self._full_thrust_n)
 
     def _thrust_n_to_cmd(self, t_n: float) -> int:
-        return max(0, min(ll.THRUST_MAX_CMD, round(t_n / self._full_thrust_n * ll.THRUST_MAX_CMD)))
+        return thrust_n_to_cmd(t_n, self._full_thrust_n)
 
     # ------------------------------------------------------------------ pilot
     def _apply_action(self, step: PilotStep, now: float) -> None:
@@ -789,16 +516,16 @@ class AsctecVehicle:
             on = {"serial_enable_off": False, "serial_enable_on": True}.get(a, not self.serial_switch_on)
             self._set_switch(on, now)
         elif a == "sticks":
-            self._pilot_sticks_script = step.sticks
+            self.pilot.sticks_script = step.sticks
         elif a == "rc_loss":
             self.rc_present = False
             self._emergency = True
-            self._mark_off(now)
+            self.report.mark_off(now)
         elif a == "rc_restore":
             self.rc_present = True
             self._emergency = False
             if self._serial_enabled():
-                self._mark_on(now)
+                self.report.mark_on(now)
         elif a in ("start_switch_on", "start_switch_off"):
             self.start_switch_on = a == "start_switch_on"
         elif a == "unplug":
@@ -812,29 +539,14 @@ class AsctecVehicle:
             return
         was = self._serial_enabled()
         self.serial_switch_on = on
-        self.rep["switch_events"].append([now + self._t0_mono, on])
+        self.report.switch_event(now, on)
         if was and not self._serial_enabled():
-            self._mark_off(now)
+            self.report.mark_off(now)
         elif not was and self._serial_enabled():
-            self._mark_on(now)
-
-    def _mark_off(self, now: float) -> None:
-        if self._off_since_s is not None:
-            return
-        self._off_since_s = now + self._t0_mono
-        self._last_cmd_after_off_s = None
-
-    def _mark_on(self, now: float) -> None:
-        if self._off_since_s is not None:
-            self.rep["command_times_after_off"].append([self._off_since_s, self._last_cmd_after_off_s])
-            self._off_since_s = None
-        self._first_cmd_after_on_pending = now + self._t0_mono
+            self.report.mark_on(now)
 
     def _run_script(self, now: float) -> None:
-        with self._lock:
-            reqs = list(self._requests)
-            self._requests.clear()
-        for r in reqs:
+        for r in self.script.take_requests():
             self._apply_action(normalize_pilot_script([(0.0, r)])[0], now)
         if self._switch_file is not None:
             pos = self._switch_file.poll(now)
@@ -842,50 +554,8 @@ class AsctecVehicle:
                 self.start_switch_on = pos
         if self._motors_first_on_s is None:
             return
-        t_script = now - self._motors_first_on_s
-        while self.script and self.script[0].t_s <= t_script:
-            self._apply_action(self.script.popleft(), now)
-
-    def _pilot_step(self, dt: float, in_charge_thrust: bool) -> None:
-        """The safety pilot's sticks: hold height (PID on truth) and damp drift when in charge."""
-        tr = self.sim.truth()
-        roll_n, pitch_n, yaw_n, thr_n = self._pilot_sticks_script
-        flying = self.motors_on and not tr.on_ground
-        z, vz = tr.pos_ned_m[2], tr.vel_ned_m_s[2]
-        if self._emergency or self._auto_land:
-            in_charge_thrust = True
-            self._z_hold_m += EMERGENCY_DESCENT_M_S * dt
-        if not in_charge_thrust or not flying:
-            self._z_hold_m = z
-            # the pilot's throttle starts from the vehicle's hover throttle when taking over
-            self._pilot_iz = (self._pilot_hover_n / self._mass_nom_kg - G_M_S2) / PILOT_KI_1_S3
-            self._pilot_in_charge_thrust = False
-        else:
-            self._pilot_in_charge_thrust = True
-            self._z_hold_m -= (thr_n - 0.5) * 2.0 * PILOT_MAX_CLIMB_M_S * dt  # throttle up = climb (z up)
-            ez = z - self._z_hold_m
-            self._pilot_iz += ez * dt
-        if flying:
-            acc = (
-                G_M_S2
-                + PILOT_KP_1_S2 * (z - self._z_hold_m)
-                + PILOT_KD_1_S * vz
-                + PILOT_KI_1_S3 * self._pilot_iz
-            )
-            thrust_n = max(0.0, self._mass_nom_kg * acc)
-            cy, sy = math.cos(tr.yaw_rad), math.sin(tr.yaw_rad)
-            vx_b = cy * tr.vel_ned_m_s[0] + sy * tr.vel_ned_m_s[1]
-            vy_b = -sy * tr.vel_ned_m_s[0] + cy * tr.vel_ned_m_s[1]
-            lim = PILOT_TILT_LIMIT_RAD
-            pitch = max(-lim, min(lim, PILOT_KV_1_S * vx_b / G_M_S2)) - pitch_n * PILOT_MAX_TILT_RAD
-            roll = max(-lim, min(lim, -PILOT_KV_1_S * vy_b / G_M_S2)) + roll_n * PILOT_MAX_TILT_RAD
-            if self._emergency:
-                roll = pitch = 0.0
-        else:
-            thrust_n, roll, pitch = 0.0, 0.0, 0.0
-        yaw_rate = 0.0 if self._emergency else yaw_n * PILOT_MAX_YAW_RATE_RAD_S
-        p_cmd, r_cmd, y_cmd = self.stick.attitude_to_sticks(roll, pitch, yaw_rate)
-        self._pilot = _Sticks(pitch=p_cmd, roll=r_cmd, yaw=y_cmd, thrust=self._thrust_n_to_cmd(thrust_n))
+        for step in self.script.due(now - self._motors_first_on_s):
+            self._apply_action(step, now)
 
     # ------------------------------------------------------------------ the LL
     def _serial_input(self, now: float) -> tuple[ll.CtrlInput | None, bool]:
@@ -896,28 +566,8 @@ class AsctecVehicle:
             if c is None or now - self._serial_cmd_t_s > LL_CMD_HOLD_S:
                 return None, False
             return c, bool(c.ctrl & ll.CTRL_ALL_AXES)
-        # HL firmware: motor sequence first, then CONTROL_LL while valid
-        valid = self._validity.tick(now)
-        self._serial_timed_out = not valid and self._axis_enable != 0
-        seq = ll.CtrlInput(pitch=0, roll=0, yaw=ll.STICK_MAX_CMD, thrust=0, ctrl=ll.CTRL_YAW | ll.CTRL_THRUST)
-        neutral = ll.CtrlInput(pitch=0, roll=0, yaw=0, thrust=0, ctrl=ll.CTRL_YAW | ll.CTRL_THRUST)
-        if self._motor_state == 1:
-            if now - self._motor_state_t_s > hl.MOTOR_SEQUENCE_TIMEOUT_S:
-                self._motor_state = -1
-                return neutral, False
-            if self.motors_on:
-                self._motor_state = 2
-                return neutral, False
-            return seq, False
-        if self._motor_state == 0:
-            if now - self._motor_state_t_s > hl.MOTOR_SEQUENCE_TIMEOUT_S or not self.motors_on:
-                self._motor_state = -1
-                return neutral, False
-            return seq, False
-        if valid and self._axis_enable:
-            p, r, y, t = self._cmd_ll
-            return ll.CtrlInput(pitch=p, roll=r, yaw=y, thrust=t, ctrl=self._axis_enable), True
-        return None, False
+        cmd, active, self._serial_timed_out = self.hl_fw.serial_input(now, self.motors_on)
+        return cmd, active
 
     def _step(self, now: float) -> None:
         dt = max(0.0, now - self.sim.t_s) if self.sim.t_s > 0 else LOOP_PERIOD_S
@@ -925,21 +575,27 @@ class AsctecVehicle:
         serial, active = self._serial_input(now)
         enabled = self._serial_enabled()
         bits = serial.ctrl if (serial is not None and enabled) else 0
-        self._pilot_step(dt, in_charge_thrust=not bits & ll.CTRL_THRUST)
+        pl = self.pilot.step(
+            self.sim.truth(),
+            dt,
+            in_charge_thrust=not bits & ll.CTRL_THRUST,
+            motors_on=self.motors_on,
+            emergency=self._emergency,
+            auto_land=self._auto_land,
+        )
         if active and enabled:
             self._serial_active_t_s = now
             self._host_had_control = True
         self._check_auto_land(now)
-        pl = self._pilot
         s = serial if serial is not None else ll.RELEASE_ALL
-        eff = _Sticks(
+        eff = LlSticks(
             pitch=s.pitch if bits & ll.CTRL_PITCH else pl.pitch,
             roll=s.roll if bits & ll.CTRL_ROLL else pl.roll,
             yaw=s.yaw if bits & ll.CTRL_YAW else pl.yaw,
             thrust=s.thrust if bits & ll.CTRL_THRUST else pl.thrust,
         )
         if self._emergency:
-            eff = _Sticks(pitch=pl.pitch, roll=pl.roll, yaw=0, thrust=pl.thrust)
+            eff = LlSticks(pitch=pl.pitch, roll=pl.roll, yaw=0, thrust=pl.thrust)
         self._applied = eff
         self._motor_toggle(eff, now)
         self._emergency_motors(now)
@@ -950,17 +606,15 @@ class AsctecVehicle:
             self._imu = batch.imu[-1]
         if batch.battery:
             self._battery_v = batch.battery[-1].voltage_v
-        if self._flow is not None and (batch.flow or batch.range):
+        if self._flow is not None:
             self._flow.emit(now, batch.flow, batch.range)
-        elif self._flow is not None:
-            self._flow.emit(now, [], [])
 
     def _check_auto_land(self, now: float) -> None:
         """Start the pilot-less landing on a serial command timeout in the air (see module doc);
         end it when the motors are off."""
         if not self.motors_on:
             if self._auto_land:
-                self.rep["auto_land"][-1][1] = now + self._t0_mono
+                self.report.auto_land_ended(now)
             self._auto_land = False
             self._host_had_control = False
             return
@@ -973,11 +627,11 @@ class AsctecVehicle:
             and not self.sim.on_ground
         ):
             self._auto_land = True
-            self._mark_off(now)
-            self.rep["auto_land"].append([now + self._t0_mono, None])
+            self.report.mark_off(now)
+            self.report.auto_land_started(now)
             log.warning("serial command timeout in the air, no pilot scripted: landing")
 
-    def _motor_toggle(self, eff: _Sticks, now: float) -> None:
+    def _motor_toggle(self, eff: LlSticks, now: float) -> None:
         full = abs(eff.yaw) >= TOGGLE_YAW_MIN and eff.thrust <= TOGGLE_THRUST_MAX
         if abs(eff.yaw) < TOGGLE_YAW_RELEASE:
             self._toggle_released = True
@@ -1017,7 +671,7 @@ class AsctecVehicle:
         else:
             self._ground_since_s = None
 
-    def _apply_to_plant(self, eff: _Sticks, dt: float) -> None:
+    def _apply_to_plant(self, eff: LlSticks, dt: float) -> None:
         if not self.motors_on:
             self._last_thrust_n = 0.0
             return
@@ -1037,51 +691,32 @@ class AsctecVehicle:
     def _hl_emit(self, now: float) -> None:
         port = self._port
         assert port is not None
+        fw = self.hl_fw
         ts = int(now * 1e6)
-        sub = self._sub
-        if sub.imu_ms and now >= self._next_imu_s:
-            self._next_imu_s = max(self._next_imu_s + sub.imu_ms * 1e-3, now - sub.imu_ms * 1e-3)
+        if fw.imu_due(now):
             imu = self._imu
-            tr = self.sim.truth()
             if imu is not None:
+                fields = _imu_fields(imu, self.sim.truth())
                 port.send(
-                    hl.encode_device_packet(
-                        hl.HLI_PACKET_ID_IMU,
-                        hl.pack_imu(timestamp_us=ts, **_imu_fields(imu, tr)),
-                    )
+                    hl.encode_device_packet(hl.HLI_PACKET_ID_IMU, hl.pack_imu(timestamp_us=ts, **fields))
                 )
-        if sub.rc_ms and now >= self._next_rc_s:
-            self._next_rc_s = max(self._next_rc_s + sub.rc_ms * 1e-3, now - sub.rc_ms * 1e-3)
+        if fw.rc_due(now):
             port.send(
                 hl.encode_device_packet(
                     hl.HLI_PACKET_ID_RC, hl.pack_rc(timestamp_us=ts, channels=self._rc_channels())
                 )
             )
-        if now >= self._next_status_s:
-            self._next_status_s = max(self._next_status_s + hl.STATUS_PERIOD_S, now - hl.STATUS_PERIOD_S)
-            if self._motor_state in (0, 1):
-                motors = self._motor_state
-            else:
-                motors = hl.MOTORS_RUNNING if self.motors_on else hl.MOTORS_OFF
-            port.send(
-                hl.encode_device_packet(
-                    hl.HLI_PACKET_ID_STATUS,
-                    hl.pack_status(
-                        timestamp_us=ts,
-                        battery_voltage_v=self._battery_v,
-                        flight_mode=self._flight_mode(),
-                        flight_time_s=int(self._up_time_s()),
-                        motors=motors,
-                        rx_packets=self._hl_rx_packets,
-                        rx_packets_good=self._hl_rx_good,
-                    ),
-                )
+        if fw.status_due(now):
+            status = hl.pack_status(
+                timestamp_us=ts,
+                battery_voltage_v=self._battery_v,
+                flight_mode=self._flight_mode(),
+                flight_time_s=int(self._up_time_s()),
+                motors=fw.motors_field(self.motors_on),
+                rx_packets=fw.rx_packets,
+                rx_packets_good=fw.rx_good,
             )
-
-
-def hl_default_imu_ms() -> int:
-    """ETH firmware default IMU period before any subscription (HLI_DEFAULT_PERIOD_IMU)."""
-    return 20
+            port.send(hl.encode_device_packet(hl.HLI_PACKET_ID_STATUS, status))
 
 
 def _stats_dict(s: ll.ParserStats) -> dict[str, int]:
@@ -1093,6 +728,11 @@ def _stats_dict(s: ll.ParserStats) -> dict[str, int]:
         "bad_checksum": s.bad_checksum,
         "garbage_bytes": s.garbage_bytes,
     }
+
+
+# import-compatible names of the pieces that moved out of this module
+_PacedPort = PacedPort
+_Sticks = LlSticks
 
 
 # ----------------------------------------------------------------------------- entry points
