@@ -19,6 +19,14 @@ def hl_default_imu_ms() -> int:
     return 20
 
 
+def _next_due(next_s: float, period_s: float, now: float) -> float | None:
+    """A periodic message due at ``next_s``: None if not yet, else when it is due next (one
+    period on, or one period from now if it fell behind)."""
+    if now < next_s:
+        return None
+    return max(next_s + period_s, now - period_s)
+
+
 @dataclass(frozen=True, slots=True)
 class HlPacketResult:
     """What one host packet did: ``ack`` to send (or None), whether it was a CONTROL_LL
@@ -96,23 +104,21 @@ class HlFirmware:
         return None, False, timed_out
 
     def imu_due(self, now: float) -> bool:
-        period_s = self.sub.imu_ms * 1e-3
-        if not self.sub.imu_ms or now < self.next_imu_s:
+        if not self.sub.imu_ms or (nxt := _next_due(self.next_imu_s, self.sub.imu_ms * 1e-3, now)) is None:
             return False
-        self.next_imu_s = max(self.next_imu_s + period_s, now - period_s)
+        self.next_imu_s = nxt
         return True
 
     def rc_due(self, now: float) -> bool:
-        period_s = self.sub.rc_ms * 1e-3
-        if not self.sub.rc_ms or now < self.next_rc_s:
+        if not self.sub.rc_ms or (nxt := _next_due(self.next_rc_s, self.sub.rc_ms * 1e-3, now)) is None:
             return False
-        self.next_rc_s = max(self.next_rc_s + period_s, now - period_s)
+        self.next_rc_s = nxt
         return True
 
     def status_due(self, now: float) -> bool:
-        if now < self.next_status_s:
+        if (nxt := _next_due(self.next_status_s, hl.STATUS_PERIOD_S, now)) is None:
             return False
-        self.next_status_s = max(self.next_status_s + hl.STATUS_PERIOD_S, now - hl.STATUS_PERIOD_S)
+        self.next_status_s = nxt
         return True
 
     def motors_field(self, motors_on: bool) -> int:
