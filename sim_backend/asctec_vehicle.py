@@ -70,6 +70,14 @@ from drivers import asctec_ll as ll
 from flightstack.core.errors import BackendUnreachable, ConfigError
 from flightstack.core.types import ImuSample
 from sim_backend.asctec_hl_fw import HlFirmware, hl_default_imu_ms  # noqa: F401  (re-exported)
+from sim_backend.asctec_ll_fw import (  # noqa: F401  (re-exported: the LL rules' public names)
+    TOGGLE_HOLD_S,
+    TOGGLE_THRUST_MAX,
+    TOGGLE_YAW_MIN,
+    TOGGLE_YAW_RELEASE,
+    MotorToggle,
+    heading_setpoint,
+)
 from sim_backend.asctec_pilot import (  # noqa: F401  (re-exported: the pilot's public names)
     EMERGENCY_DESCENT_M_S,
     PILOT_KD_1_S,
@@ -107,10 +115,6 @@ log = logging.getLogger(__name__)
 G_M_S2 = 9.80665
 LL_CMD_HOLD_S = 0.5  # emulator's choice: the LL's own serial command timeout is not documented
 SERIAL_ACTIVE_WINDOW_S = 0.1  # flightMode 0x40 while commands arrived this recently
-TOGGLE_HOLD_S = 0.3  # thrust 0 + full yaw held this long toggles the motors (emulator's choice)
-TOGGLE_YAW_MIN = 2000  # |yaw stick| counted as full deflection
-TOGGLE_YAW_RELEASE = 1000  # below this the stick counts as released (one toggle per hold)
-TOGGLE_THRUST_MAX = 50  # "thrust stick at minimum"
 EMERGENCY_MOTORS_OFF_S = 1.0  # on the ground this long in emergency -> motors off
 LOOP_PERIOD_S = 0.001
 CPU_LOAD_HZ = 1000  # LL_STATUS.cpu_load: controller cycles per second
@@ -210,7 +214,6 @@ class AsctecVehicle:
         self.sim = Simulation(self.config, np.random.default_rng(seed))
         self.stick = stick if stick is not None else ll.StickScaling()
         self.report_path = report_path
-        self.toggle_hold_s = toggle_hold_s
         self._full_thrust_n = self.config.vehicle.max_total_thrust_n()
         self.pilot = SafetyPilot(
             mass_nom_kg=self.config.vehicle.mass_kg,
@@ -244,8 +247,7 @@ class AsctecVehicle:
         self.motors_on = False
         self._motors_first_on_s: float | None = None
         self._motors_on_since_s = 0.0
-        self._toggle_since_s: float | None = None
-        self._toggle_released = True
+        self._toggle = MotorToggle(toggle_hold_s)
         self._emergency = False
         self._ground_since_s: float | None = None
         self._serial_cmd: ll.CtrlInput | None = None
@@ -270,6 +272,11 @@ class AsctecVehicle:
         return true.mass_kg * G_M_S2 * nominal.thrust_coeff_n_s2 / true.thrust_coeff_n_s2
 
     # -- names the tests and the report read (kept from before the split)
+    @property
+    def toggle_hold_s(self) -> float:
+        """Thrust 0 + full yaw held this long toggles the motors."""
+        return self._toggle.hold_s
+
     @property
     def _t0_mono(self) -> float:
         return self.report.t0_mono
@@ -632,20 +639,8 @@ class AsctecVehicle:
             log.warning("serial command timeout in the air, no pilot scripted: landing")
 
     def _motor_toggle(self, eff: LlSticks, now: float) -> None:
-        full = abs(eff.yaw) >= TOGGLE_YAW_MIN and eff.thrust <= TOGGLE_THRUST_MAX
-        if abs(eff.yaw) < TOGGLE_YAW_RELEASE:
-            self._toggle_released = True
-            self._toggle_since_s = None
-        if not full or not self._toggle_released or self._emergency:
-            if not full:
-                self._toggle_since_s = None
-            return
-        if self._toggle_since_s is None:
-            self._toggle_since_s = now
-        if now - self._toggle_since_s >= self.toggle_hold_s:
+        if self._toggle.update(eff.yaw, eff.thrust, now, emergency=self._emergency):
             self._set_motors(not self.motors_on, now)
-            self._toggle_released = False
-            self._toggle_since_s = None
 
     def _set_motors(self, on: bool, now: float) -> None:
         if on == self.motors_on:
@@ -677,12 +672,7 @@ class AsctecVehicle:
             return
         roll, pitch, yaw_rate = self.stick.sticks_to_attitude(eff.pitch, eff.roll, eff.yaw)
         yaw_meas = self._imu.yaw_rad if self._imu is not None else self._yaw_sp
-        # the LL integrates the yaw-rate stick into a heading, held near the measured yaw (anti-windup)
-        sp = self._yaw_sp + yaw_rate * dt
-        err = _wrap(sp - yaw_meas)
-        if abs(err) > 0.5:
-            sp = yaw_meas + math.copysign(0.5, err)
-        self._yaw_sp = _wrap(sp)
+        self._yaw_sp = heading_setpoint(self._yaw_sp, yaw_rate, dt, yaw_meas)
         thrust_n = self._thrust_cmd_to_n(eff.thrust)
         self._last_thrust_n = thrust_n
         self.sim.command_attitude(roll, pitch, self._yaw_sp, thrust_n, yaw_rate_rad_s=yaw_rate)
