@@ -37,6 +37,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from flightstack.core.errors import ConfigError
+from flightstack.core.rotation import wrap_pi, wrap_pi_upper
 
 G_M_S2 = 9.80665
 
@@ -132,7 +133,7 @@ RC_CHANNEL_MAX = 4095
 RC_CENTER = 2048  # stick centre on RC channels 0..4095 (AscTec HL SDK sdk.h; docs/asctec.md)
 RC_SERIAL_ENABLE_THRESHOLD = 2048  # HL SDK: channel[4] > 2048 enables the serial interface
 
-# Struct layouts (sizes derived with gcc natural alignment, protocols.md A.8)
+# Struct layouts (sizes derived with gcc natural alignment, docs/protocols.md#asctec-ll-structs)
 LL_STATUS_FMT = struct.Struct("<hhhhbbbbhh")  # 16 B
 IMU_CALCDATA_FMT = struct.Struct("<6i6h14i")  # 92 B
 RC_DATA_FMT = struct.Struct("<8H8HBx")  # 34 B
@@ -151,19 +152,11 @@ MAX_PAYLOAD_B = 128  # larger than every struct we poll; bounds how long a bogus
 # Scale factors
 ANGLE_LSB_DEG = 1e-3  # IMU_CALCDATA angles: 1000 = 1 deg
 # IMU_CALCDATA angvel: "raw 16 bit, bias free". CCNY uses 1/64.8, UPenn 0.0154, ETH/APSDK 0.015
-# deg/s per LSB; protocols.md A.8 settles on ~0.0154.
+# deg/s per LSB; the two that agree give ~0.0154 (docs/protocols.md#asctec-ll-structs).
 ANGVEL_LSB_DEG_S = 0.0154
 ACC_LSB_G = 1e-4  # -10000..+10000 = -1 g..+1 g
 
 _DEG = math.pi / 180.0
-
-
-def wrap_pi(a: float) -> float:
-    """Wrap an angle to (-pi, pi]."""
-    a = math.fmod(a + math.pi, 2.0 * math.pi)
-    if a <= 0.0:
-        a += 2.0 * math.pi
-    return a - math.pi
 
 
 def _i16(v: int) -> int:
@@ -306,7 +299,7 @@ def decode_imu_calcdata(payload: bytes) -> ImuCalcData:
     return ImuCalcData(
         roll_rad=f[1] * a,
         pitch_rad=f[0] * a,
-        yaw_rad=wrap_pi(f[2] * a),
+        yaw_rad=wrap_pi_upper(f[2] * a),
         rate_x_rad_s=f[4] * w,
         rate_y_rad_s=f[3] * w,
         rate_z_rad_s=f[5] * w,
@@ -315,7 +308,7 @@ def decode_imu_calcdata(payload: bytes) -> ImuCalcData:
         acc_z_m_s2=f[8] * g,
         height_m=f[22] * 1e-3,
         dheight_m_s=f[23] * 1e-3,
-        mag_heading_rad=wrap_pi(f[18] * a),
+        mag_heading_rad=wrap_pi_upper(f[18] * a),
     )
 
 

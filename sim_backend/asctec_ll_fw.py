@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 
-from drivers import asctec_ll as ll
+from flightstack.core.rotation import wrap_pi
 
 TOGGLE_HOLD_S = 0.3  # thrust 0 + full yaw held this long toggles the motors (emulator's choice)
 TOGGLE_YAW_MIN = 2000  # |yaw stick| counted as full deflection
@@ -49,9 +49,9 @@ class MotorToggle:
 
 
 def heading_setpoint(yaw_sp_rad: float, yaw_rate_rad_s: float, dt_s: float, yaw_meas_rad: float) -> float:
-    """The LL's heading setpoint after ``dt_s`` of the yaw-rate stick (wrapped to (-pi, pi])."""
+    """The LL's heading setpoint after ``dt_s`` of the yaw-rate stick (wrapped to [-pi, pi))."""
     sp = yaw_sp_rad + yaw_rate_rad_s * dt_s
-    err = ll.wrap_pi(sp - yaw_meas_rad)
+    err = wrap_pi(sp - yaw_meas_rad)
     if abs(err) > HEADING_LEAD_MAX_RAD:
         sp = yaw_meas_rad + math.copysign(HEADING_LEAD_MAX_RAD, err)
-    return ll.wrap_pi(sp)
+    return wrap_pi(sp)

@@ -4,12 +4,12 @@
 pseudo-terminal and prints the slave's path as the first line of standard output (flushed), so a
 test or a user can point ``--backend asctec:PATH`` at it.
 
-What it emulates (docs/asctec.md; codecs in :mod:`drivers.asctec_ll` / :mod:`drivers.asctec_hl`):
+What it emulates (docs/protocols.md#asctec-ll; codecs in :mod:`drivers.asctec_ll` / :mod:`drivers.asctec_hl`):
 
 - LL: answers ``>*>p`` polls with framed LL_STATUS, IMU_CALCDATA, RC_DATA and CONTROLLER_OUTPUT
   (CRC16, AscTec seed) in bit order, acknowledges ``>*>di`` commands with ``>a`` 0x17 ``a<`` and
   applies them per axis (ctrl bits) while the RC serial-enable switch allows it; a ``di`` keeps
-  acting for ``LL_CMD_HOLD_S`` (the real LL's timeout is undocumented).
+  acting for ``LL_CMD_HOLD_S`` (the real LL's timeout is undocumented; docs/protocols.md#asctec-ll).
 - HL (ETH firmware, ``asctec_hl_firmware/sdk.c``): autobaud byte, acknowledged packets,
   subscription periods, STATUS every 0.5 s, CONFIG axis-enable bits, CONTROL_LL with the
   firmware's validity counter (3 windows of 100 ms to engage, 3 to fall back), MOTORS start/stop
@@ -160,10 +160,6 @@ def _imu_fields(imu: ImuSample, tr: Any) -> dict[str, float]:
         "height_m": -tr.pos_ned_m[2],
         "dheight_m_s": -tr.vel_ned_m_s[2],
     }
-
-
-def _wrap(a: float) -> float:
-    return ll.wrap_pi(a)
 
 
 class AsctecVehicle:

@@ -67,6 +67,7 @@ import numpy as np
 from drivers.px4_params import PX4_PARAMS, Px4Mode, decode_param_value, validate_param
 from drivers.px4_watchdog import mavlink2, open_mavlink
 from flightstack.core.errors import BackendUnreachable, ConfigError
+from flightstack.core.rotation import euler_to_quat, quat_to_euler, unit_quat, wrap_pi
 from sim_backend import px4_wire as wire
 from sim_backend.pilot_script import PilotStep, PilotVocabulary, ScriptedPilot, parse_pilot_script
 from sim_backend.process import run_with_signals
@@ -170,38 +171,6 @@ def normalize_pilot_script(script: Iterable[Any] | None) -> tuple[PilotStep, ...
     ``rc_lost``, ``rc_restored``, ``die``, ``start_switch_on``, ``start_switch_off``.
     """
     return parse_pilot_script(script, PILOT_VOCABULARY)
-
-
-# ----------------------------------------------------------------------------- angle helpers
-
-
-def euler_from_quat(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
-    """ZYX Euler angles (roll, pitch, yaw) [rad] of the NED->FRD quaternion [w, x, y, z]."""
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    if not n > 1e-9 or not math.isfinite(n):
-        raise ValueError("quaternion is zero or not finite")
-    w, x, y, z = w / n, x / n, y / n, z / n
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
-
-
-def quat_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    )
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
 
 
 # ----------------------------------------------------------------------------- the vehicle
@@ -361,9 +330,10 @@ class MavlinkVehicle:
             log.error("%s", exc)
             return 3
         if self.signing_key is not None:
-            # As PX4 with a signing key (docs/px4.md): everything out is signed; in, only
-            # correctly signed frames, plus PX4's unsigned allow-list. MAVSDK 4.1 cannot sign, so
-            # only a companion that signs for it (the backend's link thread) can command us.
+            # As PX4 with a signing key (docs/protocols.md#mavlink-signing): everything out is
+            # signed; in, only correctly signed frames, plus PX4's unsigned allow-list. MAVSDK 4.1
+            # cannot sign, so only a companion that signs for it (the backend's link thread) can
+            # command us.
             self._conn.setup_signing(
                 self.signing_key, sign_outgoing=True, allow_unsigned_callback=wire.px4_unsigned_allowed
             )
@@ -567,7 +537,7 @@ class MavlinkVehicle:
         prev = self.flight.sp
         thrust = prev.thrust_norm if (mask & 64 and prev is not None) else clamp(float(msg.thrust), 0.0, 1.0)
         if not mask & 128:
-            roll, pitch, yaw = euler_from_quat(*(float(v) for v in msg.q))
+            roll, pitch, yaw = quat_to_euler(*unit_quat(*(float(v) for v in msg.q)))
             yaw_rate = None if mask & 4 else float(msg.body_yaw_rate)
             self.flight.sp = OffboardSetpoint(t, roll, pitch, yaw, thrust, yaw_rate, None)
         elif not mask & 7:
@@ -749,9 +719,9 @@ class MavlinkVehicle:
         """The stream's message now (None: nothing to send, e.g. no IMU sample yet)."""
         imu = self._imu
         if name == "ATTITUDE" and imu is not None:
-            return wire.attitude_msg(boot_ms, imu, _wrap(imu.yaw_rad + self.yaw_offset_rad))
+            return wire.attitude_msg(boot_ms, imu, wrap_pi(imu.yaw_rad + self.yaw_offset_rad))
         if name == "ATTITUDE_QUATERNION" and imu is not None:
-            q = quat_from_euler(imu.roll_rad, imu.pitch_rad, imu.yaw_rad)
+            q = euler_to_quat(imu.roll_rad, imu.pitch_rad, imu.yaw_rad)
             return wire.attitude_quaternion_msg(boot_ms, q, imu)
         if name == "HIGHRES_IMU" and imu is not None:
             return wire.highres_imu_msg(imu, self.clock_skew)

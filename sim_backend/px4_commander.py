@@ -225,7 +225,7 @@ class Px4Commander:
         old = self.mode
         self.failsafe = None
         # UserModeIntention::onDisarm: back to the last user-selected mode that did not block
-        # arming when it was selected, OFFBOARD included (quirk 1 in docs/px4.md).
+        # arming when it was selected, OFFBOARD included (docs/px4.md#quirk-1-back-in-offboard-after-landing).
         self.user_mode = self.mode_after_disarm
         self.changed = True
         self.events.append(("disarmed", reason))

@@ -18,7 +18,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from sim_backend.dynamics import wrap_pi
+from flightstack.core.rotation import wrap_pi
 from sim_backend.px4_commander import (
     ALTCTL_B,
     DESCEND_B,

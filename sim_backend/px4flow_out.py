@@ -25,7 +25,7 @@ from typing import Any
 from drivers.px4_watchdog import mavlink2, open_mavlink
 from flightstack.core.types import FlowSample, RangeSample
 
-FLOW_SYSID = 81  # PX4FLOW firmware defaults (settings.c)
+FLOW_SYSID = 81  # PX4FLOW firmware defaults (settings.c; docs/protocols.md#px4flow-mavlink)
 FLOW_COMPID = 50
 FLOW_SENSOR_ID = 77
 HEARTBEAT_PERIOD_S = 1.0

@@ -32,10 +32,11 @@ def test_rotor_numbering_follows_eq2() -> None:
 
 
 def test_round_trip_without_saturation() -> None:
-    # given random demands well inside the rotor range
+    # given random demands well inside the rotor range (from 4 N: every rotor stays above the
+    # 1100 rpm idle floor, 0.11 N, with the largest roll and yaw demands)
     rng = np.random.default_rng(2)
     for f, tr, tp, ty in zip(
-        rng.uniform(3.0, 15.0, 500),
+        rng.uniform(4.0, 15.0, 500),
         rng.uniform(-0.15, 0.15, 500),
         rng.uniform(-0.15, 0.15, 500),
         rng.uniform(-0.02, 0.02, 500),
@@ -83,7 +84,8 @@ def test_roll_and_pitch_beyond_the_range_keep_their_ratio() -> None:
     assert out.tau_roll_nm / out.tau_pitch_nm == pytest.approx(2.0, rel=1e-9)
     assert out.tau_yaw_nm == pytest.approx(0.0, abs=1e-9)
     w = out.rotor_speed_rad_s
-    assert max(w) == pytest.approx(V.rotor_speed_max_rad_s) and min(w) == pytest.approx(0.0, abs=1e-6)
+    assert max(w) == pytest.approx(V.rotor_speed_max_rad_s)
+    assert min(w) == pytest.approx(V.rotor_speed_min_rad_s, abs=1e-6)  # the idle floor
 
 
 @pytest.mark.parametrize("slot", range(4))

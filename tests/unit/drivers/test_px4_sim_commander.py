@@ -1,6 +1,7 @@
 """The simulated PX4 vehicle's commander model: scripted timelines, time passed in (no sockets).
 
-Each test is one scenario of px4-offboard-observed.md / protocols.md C / PX4 Commander.cpp.
+Each test is one scenario of docs/px4.md#px4-v115-offboard-behaviour / docs/protocols.md#px4-offboard-over-mavlink /
+PX4 Commander.cpp.
 """
 
 from __future__ import annotations
@@ -22,9 +23,7 @@ from sim_backend.mavlink_vehicle import (
     OFFBOARD_SETTLE_S,
     ModeController,
     Px4Commander,
-    euler_from_quat,
     normalize_pilot_script,
-    quat_from_euler,
 )
 
 CENTRED = (0.0, 0.0, 0.0, 0.5)
@@ -128,7 +127,7 @@ def test_disarm_in_the_air_is_refused_unless_forced() -> None:
 
 
 def test_after_landing_the_vehicle_returns_to_offboard_and_refuses_to_arm_without_setpoints() -> None:
-    # given a flight in OFFBOARD that lands and stops streaming (px4-offboard-observed.md quirk 1)
+    # given a flight in OFFBOARD that lands and stops streaming (docs/px4.md#quirk-1-back-in-offboard-after-landing)
     c, t = flying_offboard()
     t_land = t + 1.0
     c.update(t_land, on_ground=True, sticks=CENTRED)
@@ -174,7 +173,7 @@ def test_offboard_loss_without_position_but_with_rc_degrades_to_altitude() -> No
 
 
 def test_offboard_loss_without_position_or_rc_descends_while_saying_posctl() -> None:
-    # px4-offboard-observed.md quirk 2 (COM_RCL_EXCEPT lets it arm without RC)
+    # docs/px4.md#quirk-2-offboard-loss-with-no-rc (COM_RCL_EXCEPT lets it arm without RC)
     c, t = flying_offboard(params={"COM_RCL_EXCEPT": 4}, rc_present=False)
     c.update(t + 1.1, on_ground=False, sticks=CENTRED)
     assert c.mode is Px4Mode.POSCTL and c.behaviour(t + 1.1) == DESCEND_B
@@ -283,17 +282,6 @@ def test_bad_pilot_scripts_are_config_errors(bad: list[tuple[float, str]]) -> No
 
 
 # ----------------------------------------------------------------------------- vehicle-side control
-
-
-@pytest.mark.parametrize(("roll", "pitch", "yaw"), [(0.0, 0.0, 0.0), (0.3, -0.2, 1.0), (-0.5, 0.4, -3.0)])
-def test_quaternion_euler_round_trip(roll: float, pitch: float, yaw: float) -> None:
-    r, p, y = euler_from_quat(*quat_from_euler(roll, pitch, yaw))
-    assert (r, p, y) == pytest.approx((roll, pitch, yaw), abs=1e-12)
-
-
-def test_zero_quaternion_is_rejected() -> None:
-    with pytest.raises(ValueError):
-        euler_from_quat(0.0, 0.0, 0.0, 0.0)
 
 
 def test_hold_at_rest_is_level_at_hover_thrust() -> None:
