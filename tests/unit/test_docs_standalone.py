@@ -46,8 +46,6 @@ PENDING: set[str] = {
     "drivers/px4_backend.py",
     "flightstack/estimation/estimator.py",
     "flightstack/estimation/params.py",
-    "sim_backend/asctec_vehicle.py",
-    "sim_backend/mavlink_vehicle.py",
 }
 
 TEXT_SUFFIXES = {
