@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from flightstack.control.blind_descent import BlindDescent
+from flightstack.control.cascade import Cascade
 from flightstack.core.backend import VehicleBackend
 from flightstack.core.disturbances import DisturbanceSet
 from flightstack.core.errors import (
@@ -144,15 +145,6 @@ class FlightOutcome:
     landed_disarmed: bool = False
 
 
-class _Mailbox:
-    """Position-loop -> attitude-loop hand-over: one immutable tuple, replaced atomically."""
-
-    __slots__ = ("value",)
-
-    def __init__(self) -> None:
-        self.value: tuple[float, float, float, float, float] | None = None  # t, roll, pitch, yaw, thrust
-
-
 class Flight:
     """Wires estimator, controllers, supervisor, mission runner, backend and log for one flight."""
 
@@ -186,7 +178,10 @@ class Flight:
         self.att_stats = LoopStats("attitude", 1.0 / ATTITUDE_RATE_HZ)
         self.pos_stats = LoopStats("position", 1.0 / POSITION_RATE_HZ)
         self.est_stats = LoopStats("estimator", 0.0)
-        self._mailbox = _Mailbox()
+        #: the cascade the loops fly: position loop -> setpoint (one immutable tuple, replaced
+        #: atomically: the position-loop -> attitude-loop hand-over) -> attitude loop -> mixer or
+        #: the vehicle's allocator
+        self.cascade = Cascade.of(components.position, components.attitude, components.mixer)
         self._autonomous = False
         self._engaged = False
         self._t0_s = math.nan
@@ -221,6 +216,7 @@ class Flight:
         self._range_seq = 0
         self._last_status_wall = 0.0
         self.dist: DisturbanceSet = components.disturbances
+        self._tau_dist = any(self.dist.has(k) for k in ("tau_roll", "tau_pitch", "tau_yaw"))
         # ---- what decides on the ground / in the air (never the simulator's truth)
         self.land = LandDetector()
         self.hover = HoverThrustEstimator(components.hover_thrust_n)
@@ -252,7 +248,6 @@ class Flight:
         self._rng_moved_m = 0.0
         self._land_t = math.nan
         self._sonar_stuck = False
-        self._tau_injected = (0.0, 0.0, 0.0)
         self._imu_changed_s = -math.inf
         self._imu_repeats = 0
         self._imu_dt_s = 0.002  # mean IMU sample spacing, learnt (the hold age scales with it)
@@ -847,7 +842,7 @@ class Flight:
         self._thrust_n = cmd.thrust_n
         self.c.estimator.on_thrust(now, cmd.thrust_n, self.c.mass_kg)
         if self._att_used:
-            self._mailbox.value = (now, cmd.roll_rad, cmd.pitch_rad, cmd.yaw_rad, cmd.thrust_n)
+            self.cascade.hold(cmd.roll_rad, cmd.pitch_rad, cmd.yaw_rad, cmd.thrust_n)
         else:
             await b.send_attitude(
                 AttitudeThrustCommand(now, cmd.roll_rad, cmd.pitch_rad, cmd.yaw_rad, cmd.thrust_n)
@@ -946,9 +941,7 @@ class Flight:
     def _engage(self, est: StateEstimate) -> None:
         """Bumpless: controllers start from the current attitude and thrust."""
         thrust = self._thrust_n if self._thrust_n > 0 else 0.0
-        self.c.position.engage(est, thrust, est.roll_rad, est.pitch_rad)
-        if self.c.attitude is not None:
-            self.c.attitude.engage()
+        self.cascade.engage(est, thrust, est.roll_rad, est.pitch_rad)
         self._engaged = True
 
     # ------------------------------------------------------------------ attitude loop
@@ -1007,62 +1000,47 @@ class Flight:
     def _attitude_compute(self, now_s: float) -> MotorCommand | ThrustTorqueCommand | None:
         if not self._autonomous:
             return None
-        box = self._mailbox.value
+        cas = self.cascade
+        sp = cas.setpoint  # one snapshot: the position loop replaces it, maybe from another thread
         imu = self.backend.imu.get()
-        if box is None or imu is None:
+        if sp is None or imu is None:
             return None
-        _, roll_r, pitch_r, yaw_r, thrust = box
         if now_s - self._imu_changed_s > max(IMU_HOLD_AGE_S, IMU_HOLD_PERIODS * self._imu_dt_s):
             # no attitude feedback: a controller fed a frozen attitude winds up and flips the
             # vehicle; equal torque-free rotor speeds at the commanded thrust keep it as it is
             self._last_tau = (0.0, 0.0, 0.0)
             if self._torque_level:
-                return ThrustTorqueCommand(now_s, thrust, 0.0, 0.0, 0.0)
-            return MotorCommand(now_s, self.c.mixer.mix_full(thrust, 0.0, 0.0, 0.0).rotor_speed_rad_s)
-        out = self.c.attitude.step(
-            roll_r,
-            pitch_r,
-            yaw_r,
-            imu.roll_rad,
-            imu.pitch_rad,
-            imu.yaw_rad,
-            imu.rate_x_rad_s,
-            imu.rate_y_rad_s,
-            imu.rate_z_rad_s,
-        )
-        tr, tp, ty = out.tau_roll_nm, out.tau_pitch_nm, out.tau_yaw_nm
-        mt = now_s - self._t0_s
-        d = self.dist
-        if d.has("tau_roll"):
-            tr += d.at("tau_roll", mt)
-        if d.has("tau_pitch"):
-            tp += d.at("tau_pitch", mt)
-        if d.has("tau_yaw"):
-            ty += d.at("tau_yaw", mt)
-        self._last_tau = (tr, tp, ty)
-        self._last_att_ude = (out.ude_roll_rad_s2, out.ude_pitch_rad_s2, out.ude_yaw_rad_s2)
+                return ThrustTorqueCommand(now_s, sp.thrust_n, 0.0, 0.0, 0.0)
+            return MotorCommand(now_s, cas.mixer.mix_full(sp.thrust_n, 0.0, 0.0, 0.0).rotor_speed_rad_s)
+        off = None
+        if self._tau_dist:
+            mt = now_s - self._t0_s
+            d = self.dist
+            off = (
+                d.at("tau_roll", mt) if d.has("tau_roll") else 0.0,
+                d.at("tau_pitch", mt) if d.has("tau_pitch") else 0.0,
+                d.at("tau_yaw", mt) if d.has("tau_yaw") else 0.0,
+            )
         if self._torque_level:
             # the vehicle's allocator turns these into rotor commands; what it achieved comes
             # back through :meth:`report_allocation` (anti-windup), as the mixer's does here
-            self._tau_injected = (tr - out.tau_roll_nm, tp - out.tau_pitch_nm, ty - out.tau_yaw_nm)
-            return ThrustTorqueCommand(now_s, thrust, tr, tp, ty)
-        m = self.c.mixer.mix_full(thrust, tr, tp, ty)
-        if m.saturated:
-            # anti-windup on what the rotors really deliver (the controller's share, without the
-            # injected disturbance torques)
-            self.c.attitude.report_achieved(
-                m.tau_roll_nm - (tr - out.tau_roll_nm),
-                m.tau_pitch_nm - (tp - out.tau_pitch_nm),
-                m.tau_yaw_nm - (ty - out.tau_yaw_nm),
-            )
+            t = cas.torque_step(imu, off, sp)
+            a = t.attitude
+            self._last_tau = (t.tau_roll_nm, t.tau_pitch_nm, t.tau_yaw_nm)
+            self._last_att_ude = (a.ude_roll_rad_s2, a.ude_pitch_rad_s2, a.ude_yaw_rad_s2)
+            return ThrustTorqueCommand(now_s, t.thrust_n, t.tau_roll_nm, t.tau_pitch_nm, t.tau_yaw_nm)
+        # the mixer's delivered torques go back to the anti-windup inside the cascade
+        m = cas.attitude_step(imu, off, sp)
+        a = m.attitude
+        self._last_tau = (m.tau_roll_nm, m.tau_pitch_nm, m.tau_yaw_nm)
+        self._last_att_ude = (a.ude_roll_rad_s2, a.ude_pitch_rad_s2, a.ude_yaw_rad_s2)
         return MotorCommand(now_s, m.rotor_speed_rad_s)
 
     def report_allocation(self, tau_roll_nm: float, tau_pitch_nm: float, tau_yaw_nm: float) -> None:
         """A torque-level backend's allocator saturated and delivered these torques [N m]: the
         attitude loop's anti-windup takes the controller's share of them (without injected
         disturbance torques), as it does with the '+' mixer."""
-        dr, dp, dy = self._tau_injected
-        self.c.attitude.report_achieved(tau_roll_nm - dr, tau_pitch_nm - dp, tau_yaw_nm - dy)
+        self.cascade.report_allocation(tau_roll_nm, tau_pitch_nm, tau_yaw_nm)
 
     async def _attitude_step(self, now_s: float) -> None:
         if self._estimator_inline:
@@ -1344,8 +1322,17 @@ class Flight:
                 bc = await self._fly_blind(now)
                 roll_ref, pitch_ref = bc.roll_rad, bc.pitch_rad
             elif autonomous and not self._done:
+                d = self.dist
                 try:
-                    out = c.position.step(ref, est)
+                    out = self.cascade.position_step(
+                        ref,
+                        est,
+                        d.at("roll_ref", mt) if d.has("roll_ref") else 0.0,
+                        d.at("pitch_ref", mt) if d.has("pitch_ref") else 0.0,
+                        # the landing reference is on the ground: the thrust only comes down from
+                        # here (an estimate whose height is off must not lift a landed vehicle)
+                        self._thrust_n if self._runner_done else math.inf,
+                    )
                 except ControlInputError as exc:
                     # a non-finite estimate: keep the last setpoint this tick, never propagate it;
                     # the supervisor's estimate_untrusted rule takes over if it persists
@@ -1353,24 +1340,13 @@ class Flight:
                     if self._control_rejects == 1 or self._control_rejects % 100 == 0:
                         self.event(mt, "control_input_rejected", f"{exc} (count {self._control_rejects})")
             if out is not None:
-                roll_ref = out.roll_ref_rad + (
-                    self.dist.at("roll_ref", mt) if self.dist.has("roll_ref") else 0.0
-                )
-                pitch_ref = out.pitch_ref_rad + (
-                    self.dist.at("pitch_ref", mt) if self.dist.has("pitch_ref") else 0.0
-                )
-                yaw_ref = out.yaw_ref_rad
-                if self._runner_done and out.thrust_n > self._thrust_n:
-                    # the landing reference is on the ground: the thrust only comes down from
-                    # here (an estimate whose height is off must not lift a landed vehicle)
-                    out = out._replace(thrust_n=self._thrust_n)
+                # the step's angles with the injected offsets, as the attitude loop flies them
+                roll_ref, pitch_ref, yaw_ref, _ = self.cascade.references
                 self._thrust_n = out.thrust_n
                 self.blind.observe_command(now, out.roll_ref_rad, out.pitch_ref_rad)
                 ude = (out.ude_x_m_s2, out.ude_y_m_s2, out.ude_z_m_s2)
                 c.estimator.on_thrust(now, out.thrust_n, c.mass_kg)
-                if level_motor:
-                    self._mailbox.value = (now, roll_ref, pitch_ref, yaw_ref, out.thrust_n)
-                else:
+                if not level_motor:  # motor level: the attitude loop flies the cascade's setpoint
                     await b.send_attitude(
                         AttitudeThrustCommand(now, roll_ref, pitch_ref, yaw_ref, out.thrust_n)
                     )
@@ -1458,10 +1434,10 @@ class Flight:
             floor, self._thrust_n - TOUCHDOWN_RAMP_FRAC_S * self.hover.value_n / POSITION_RATE_HZ
         )
         b = self.backend
-        box = self._mailbox.value
-        yaw = box[3] if box is not None else est.yaw_rad
+        sp = self.cascade.setpoint
+        yaw = sp.yaw_rad if sp is not None else est.yaw_rad
         if self._att_used:
-            self._mailbox.value = (now, 0.0, 0.0, yaw, self._thrust_n)
+            self.cascade.hold(0.0, 0.0, yaw, self._thrust_n)
         elif self._autonomous:
             with contextlib.suppress(BackendError):
                 await b.send_attitude(AttitudeThrustCommand(now, 0.0, 0.0, yaw, self._thrust_n))

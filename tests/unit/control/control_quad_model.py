@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flightstack.control.cascade import Cascade
+from flightstack.control.cascade import Cascade, vehicle_state
 from flightstack.control.params import NOMINAL_HUMMINGBIRD, ControlParams, NominalVehicle
 from flightstack.core.disturbances import DisturbanceSet
 from flightstack.core.types import Reference, StateEstimate
@@ -186,14 +186,11 @@ def fly(
                 )
             )
         if i % ATT_EVERY == 0:
+            att = vehicle_state(
+                euler_rad=(quad.phi, quad.theta, quad.psi), rate_frd_rad_s=(quad.p, quad.q, quad.r)
+            )
             a = casc.attitude_step(
-                quad.phi,
-                quad.theta,
-                quad.psi,
-                quad.p,
-                quad.q,
-                quad.r,
-                (dist.at("tau_roll", t), dist.at("tau_pitch", t), dist.at("tau_yaw", t)),
+                att, (dist.at("tau_roll", t), dist.at("tau_pitch", t), dist.at("tau_yaw", t))
             )
             w_cmd = a.rotor_speed_rad_s
         quad.step(w_cmd, (0.0, 0.0, 0.0))
