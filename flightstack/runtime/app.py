@@ -6,6 +6,15 @@ Loops (defaults): estimator at sensor rate (woken by each IMU sample), position 
 real-time mode it runs on its own thread, see ``attitude_thread.py``), a watchdog at 50 Hz that
 notices a stalled loop, plus the backend's and the PX4FLOW source's own I/O tasks.
 
+The controllers are one :class:`~flightstack.control.cascade.Cascade`: the position loop runs
+its position step, whose setpoint (one immutable tuple, replaced atomically) the attitude loop
+flies with its mixed or thrust-and-torques step. Where the parts live: this module is the
+director (:class:`Flight`: pre-arm, arm, start, the end, operator commands, decisions);
+``position_loop.py``, ``attitude_loop.py``, ``watchdog.py``, ``safe_path.py`` and ``sensors.py``
+hold the loops, the safe path and the sensor feed; ``logrow.py`` builds the log rows,
+``status.py`` prints the status line, ``signals.py`` handles the signals; the rates and limits
+are in ``timing.py`` and :class:`FlightOutcome` in ``outcome.py`` (both re-exported here).
+
 Latest-value mailboxes connect the loops, never queues. ``dt`` for the controllers is fixed
 at their rates (they are discretised once); sample ages are measured against the sample
 timestamps and feed the supervisor's staleness rules.

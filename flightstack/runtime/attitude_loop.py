@@ -7,26 +7,15 @@ vehicle's allocator (thrust and torques; its saturation comes back through
 from __future__ import annotations
 
 import asyncio
-import logging
 import math
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-from flightstack.core.types import (
-    CommandLevel,
-    MotorCommand,
-    ThrustTorqueCommand,
-)
-from flightstack.runtime.timing import (
-    ATTITUDE_RATE_HZ,
-    IMU_HOLD_AGE_S,
-    IMU_HOLD_PERIODS,
-)
+from flightstack.core.types import CommandLevel, MotorCommand, ThrustTorqueCommand
+from flightstack.runtime.timing import ATTITUDE_RATE_HZ, IMU_HOLD_AGE_S, IMU_HOLD_PERIODS
 
 if TYPE_CHECKING:
     from flightstack.runtime.app import Flight
-
-log = logging.getLogger("flightstack.runtime.app")
 
 
 class AttitudeLoop:

@@ -7,17 +7,12 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import logging
 import math
 import sys
 from typing import TYPE_CHECKING, Any
 
 from flightstack.core.errors import BackendError, ControlInputError
-from flightstack.core.types import (
-    AttitudeThrustCommand,
-    Reference,
-    StateEstimate,
-)
+from flightstack.core.types import AttitudeThrustCommand, Reference, StateEstimate
 from flightstack.runtime.attitude_thread import take_realtime_events
 from flightstack.runtime.timing import (
     DISARM_RETRY_S,
@@ -32,8 +27,6 @@ from flightstack.safety.land_detector import LandState
 
 if TYPE_CHECKING:
     from flightstack.runtime.app import Flight
-
-log = logging.getLogger("flightstack.runtime.app")
 
 
 class PositionLoop:

@@ -12,9 +12,7 @@ import math
 from typing import TYPE_CHECKING, Any
 
 from flightstack.core.errors import BackendError, CommandRejected
-from flightstack.core.types import (
-    AttitudeThrustCommand,
-)
+from flightstack.core.types import AttitudeThrustCommand
 from flightstack.runtime.timing import (
     BLIND_IMU_FRESH_S,
     DISARM_RETRY_S,
@@ -34,8 +32,8 @@ log = logging.getLogger("flightstack.runtime.app")
 
 
 class SafePath:
-    """The safe path of one :class:`Flight`, inside its task group (``_finish``) and after it
-    (``_safe_path``)."""
+    """The safe path of one :class:`Flight`, inside its task group (``finish``) and after it
+    (``safe_path``)."""
 
     def __init__(self, f: Flight) -> None:
         self.f = f

@@ -5,13 +5,10 @@ inputs. The IMU, sonar and land-detector state it keeps is read by the loops and
 from __future__ import annotations
 
 import asyncio
-import logging
 import math
 from typing import TYPE_CHECKING, Any
 
-from flightstack.core.types import (
-    StateEstimate,
-)
+from flightstack.core.types import StateEstimate
 from flightstack.runtime.timing import (
     BLIND_IMU_FRESH_S,
     HOVER_LEARN_AFTER_S,
@@ -23,8 +20,6 @@ from flightstack.safety.land_detector import LandState
 
 if TYPE_CHECKING:
     from flightstack.runtime.app import Flight
-
-log = logging.getLogger("flightstack.runtime.app")
 
 
 class SensorFeed:

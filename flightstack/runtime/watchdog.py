@@ -7,14 +7,11 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import logging
 import math
 from typing import TYPE_CHECKING
 
 from flightstack.core.errors import BackendError
-from flightstack.core.types import (
-    StateEstimate,
-)
+from flightstack.core.types import StateEstimate
 from flightstack.runtime.timing import (
     POSITION_RATE_HZ,
     POSITION_STALL_END_S,
@@ -24,8 +21,6 @@ from flightstack.runtime.timing import (
 
 if TYPE_CHECKING:
     from flightstack.runtime.app import Flight
-
-log = logging.getLogger("flightstack.runtime.app")
 
 
 class Watchdog:
