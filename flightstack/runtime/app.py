@@ -159,15 +159,7 @@ class Flight:
         self._tg: asyncio.TaskGroup
         self._backend_kind = str(getattr(components.supervisor_params, "backend_kind", "sim"))
         # ---- the parts
-        self.rows = LogRowBuilder(
-            log_writer,
-            backend,
-            self.dist,
-            components.force_disturbances,
-            self.att_stats,
-            self.pos_stats,
-            self._att_used,
-        )
+        self.rows = LogRowBuilder(self)
         self.status_line = StatusLine(self.att_stats, self.pos_stats)
         self.signals = FlightSignals(self)
         self.sensors = SensorFeed(self)
@@ -442,35 +434,6 @@ class Flight:
 
     def _autonomous_allowed(self) -> bool:
         return self._mode not in ("manual", "emergency", "disarmed")
-
-    def _log_row(
-        self,
-        mt: float,
-        ref: Reference,
-        est: StateEstimate,
-        truth: Any,
-        roll_ref: float,
-        pitch_ref: float,
-        ude: tuple[float, float, float],
-        autonomous: bool,
-    ) -> None:
-        """One log row with the flight's current mode, phase, thrust and attitude-loop output."""
-        al = self.att_loop
-        self.rows.write(
-            mt,
-            ref,
-            est,
-            truth,
-            roll_ref,
-            pitch_ref,
-            ude,
-            autonomous,
-            self._mode,
-            self._phase,
-            self._thrust_n,
-            al.last_tau,
-            al.last_att_ude,
-        )
 
     def _print_status(self, mt: float, ref: Reference, est: StateEstimate) -> None:
         self.status_line.show(mt, self._mode, ref, est)

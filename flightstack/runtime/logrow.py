@@ -4,52 +4,37 @@
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from flightstack.core.disturbances import DisturbanceSet
 from flightstack.core.types import Reference, StateEstimate
 from flightstack.log.columns import EXTRA_COLUMNS, REQUIRED_COLUMNS, TRUTH_COLUMNS
-from flightstack.runtime.stats import LoopStats
 from flightstack.runtime.timing import NONE3, NONE9
+
+if TYPE_CHECKING:
+    from flightstack.runtime.app import Flight
 
 
 class LogRowBuilder:
     """Builds and writes the rows of one flight's log.
 
-    Parameters
-    ----------
-    log_writer
-        The flight log (``columns``, ``write_row``, ``maybe_flush``); its columns must be the
-        runtime's layout (required, truth when it has them, extra), else ``RuntimeError``.
-    backend
-        For the battery voltage.
-    dist, forces : DisturbanceSet
-        Injected angle/torque and force disturbances (their values are logged).
-    att_stats, pos_stats : LoopStats
-        The loops' rates.
-    att_used : bool
-        Our attitude loop runs (motor- or torque-level backend): its torques and rate are logged.
+    Reads from ``flight`` its log writer (whose columns must be the runtime's layout: required,
+    truth when the log has them, extra; else ``RuntimeError``), backend (battery voltage),
+    injected disturbances, loop statistics and, for every row, its mode, phase, thrust and the
+    attitude loop's last torques and UDE estimates.
     """
 
-    __slots__ = ("logw", "backend", "dist", "forces", "att_stats", "pos_stats", "att_used", "log_truth")
+    __slots__ = ("f", "logw", "backend", "dist", "forces", "att_stats", "pos_stats", "att_used", "log_truth")
 
-    def __init__(
-        self,
-        log_writer: Any,
-        backend: Any,
-        dist: DisturbanceSet,
-        forces: DisturbanceSet,
-        att_stats: LoopStats,
-        pos_stats: LoopStats,
-        att_used: bool,
-    ) -> None:
+    def __init__(self, flight: Flight) -> None:
+        log_writer = flight.logw
+        self.f = flight
         self.logw = log_writer
-        self.backend = backend
-        self.dist = dist
-        self.forces = forces
-        self.att_stats = att_stats
-        self.pos_stats = pos_stats
-        self.att_used = att_used
+        self.backend = flight.backend
+        self.dist = flight.dist
+        self.forces = flight.c.force_disturbances
+        self.att_stats = flight.att_stats
+        self.pos_stats = flight.pos_stats
+        self.att_used = flight._att_used
         self.log_truth = "x_true_m" in log_writer.columns
         expected = len(REQUIRED_COLUMNS) + (len(TRUTH_COLUMNS) if self.log_truth else 0) + len(EXTRA_COLUMNS)
         if (
@@ -58,7 +43,7 @@ class LogRowBuilder:
         ):
             raise RuntimeError("flight log columns do not match the runtime's row layout")
 
-    def write(
+    def write_log_row(
         self,
         mt: float,
         ref: Reference,
@@ -68,19 +53,16 @@ class LogRowBuilder:
         pitch_ref: float,
         ude: tuple[float, float, float],
         autonomous: bool,
-        mode: str,
-        phase: str,
-        thrust_n: float,
-        tau_nm: tuple[float, float, float],
-        att_ude: tuple[float, float, float],
     ) -> None:
         """One CSV row, built directly in the log's column order (this runs at 100 Hz).
 
         Commands and UDE estimates the stack did not produce this tick (not autonomous, or an
         attitude-level backend without our attitude loop) are empty cells, not NaN."""
+        f = self.f
+        mode, phase, thrust_n = f._mode, f._phase, f._thrust_n
         motor = autonomous and self.att_used
-        tau: tuple[float | None, ...] = tau_nm if motor else NONE3
-        aude: tuple[float | None, ...] = att_ude if motor else NONE3
+        tau: tuple[float | None, ...] = f.att_loop.last_tau if motor else NONE3
+        aude: tuple[float | None, ...] = f.att_loop.last_att_ude if motor else NONE3
         ude_out: tuple[float | None, ...] = ude if autonomous else NONE3
         rr = roll_ref if autonomous else None
         pr = pitch_ref if autonomous else None

@@ -119,7 +119,7 @@ class PositionLoop:
             # ---- control
             roll_ref, pitch_ref, ude = await self.control_step(now, mt, ref, est, autonomous, blind)
             self.f.pos_stats.tick(now, deadline, loop.time() - now)
-            self.f._log_row(mt, ref, est, truth, roll_ref, pitch_ref, ude, autonomous)
+            self.f.rows.write_log_row(mt, ref, est, truth, roll_ref, pitch_ref, ude, autonomous)
             if self.f.status:
                 self.f._print_status(mt, ref, est)
         if self.f.status:
@@ -302,7 +302,7 @@ class PositionLoop:
             self._next_disarm_s = now + DISARM_RETRY_S
             if await self.f.safe.try_disarm():
                 self.disarm_pending = False
-                self.f._log_row(mt, self.f._last_ref, est, truth, math.nan, math.nan, NAN3, False)
+                self.f.rows.write_log_row(mt, self.f._last_ref, est, truth, math.nan, math.nan, NAN3, False)
                 self.f._done = True
                 return
             if math.isfinite(self._touchdown_at_s) and mt - self._touchdown_at_s > DISARM_WAIT_S:
@@ -326,7 +326,7 @@ class PositionLoop:
             with contextlib.suppress(BackendError):
                 await b.send_attitude(AttitudeThrustCommand(now, 0.0, 0.0, yaw, self.f._thrust_n))
         self.f.pos_stats.tick(now, now, 0.0)
-        self.f._log_row(mt, self.f._last_ref, est, truth, math.nan, math.nan, NAN3, False)
+        self.f.rows.write_log_row(mt, self.f._last_ref, est, truth, math.nan, math.nan, NAN3, False)
 
     def disturbance_events(self, mt: float) -> None:
         while self.f._fault_edges and self.f._fault_edges[0][0] <= mt:

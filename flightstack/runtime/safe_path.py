@@ -167,7 +167,8 @@ class SafePath:
         if self.f.pos_stats.ticks and mt <= round(self.f.pos_stats.last_tick_s - self.f._t0_s, 9):
             mt = round(self.f.pos_stats.last_tick_s - self.f._t0_s + 1.0 / POSITION_RATE_HZ, 9)
         est = self.f.c.estimator.estimate(now)
-        self.f._log_row(mt, self.f._last_ref, est, self.f.backend.truth(), math.nan, math.nan, NAN3, False)
+        truth = self.f.backend.truth()  # for the log only
+        self.f.rows.write_log_row(mt, self.f._last_ref, est, truth, math.nan, math.nan, NAN3, False)
 
     async def watch_vehicle_landing(self, reason: str) -> None:
         """The link is lost: the stack cannot command. On the simulator keep the log running
@@ -188,9 +189,8 @@ class SafePath:
                 self.f.sensors.estimator_feed()
             est = self.f.c.estimator.estimate(now)
             self.f.sensors.land_update(now, mt, est)
-            self.f._log_row(
-                mt, self.f._last_ref, est, self.f.backend.truth(), math.nan, math.nan, NAN3, False
-            )
+            truth = self.f.backend.truth()  # for the log only
+            self.f.rows.write_log_row(mt, self.f._last_ref, est, truth, math.nan, math.nan, NAN3, False)
             if not self.f._vehicle_armed():
                 self.f.event(mt, "safe_path", "the vehicle landed and disarmed itself")
                 self.f._set_mode_direct("disarmed", "vehicle disarmed itself")
@@ -239,7 +239,10 @@ class SafePath:
             ):
                 self.f.event(mt, "safe_path", "blind descent landed")
                 if await self.disarm_on_ground("blind descent landed"):
-                    self.f._log_row(mt, self.f._last_ref, est, b.truth(), math.nan, math.nan, NAN3, False)
+                    truth = b.truth()  # for the log only
+                    self.f.rows.write_log_row(
+                        mt, self.f._last_ref, est, truth, math.nan, math.nan, NAN3, False
+                    )
                     return
                 await self.hand_over("blind descent landed; disarm not confirmed")
                 return
@@ -251,7 +254,7 @@ class SafePath:
             except BackendError as exc:
                 self.f.event(mt, "error", f"safe path: {type(exc).__name__}: {exc}")
                 return
-            self.f._log_row(mt, self.f._last_ref, est, b.truth(), 0.0, 0.0, NAN3, True)
+            self.f.rows.write_log_row(mt, self.f._last_ref, est, b.truth(), 0.0, 0.0, NAN3, True)
             if now - t_start > SAFE_DESCENT_TIMEOUT_S:
                 await self.hand_over(f"blind descent not landed within {SAFE_DESCENT_TIMEOUT_S:g} s")
                 return

@@ -5,9 +5,6 @@ rates when the mission asks for ``feedforward: full`` (issue 18), and exact zero
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
-
-import pytest
 
 import flightstack.runtime.app as app
 from flightstack.mission.schema import load_mission
@@ -18,35 +15,27 @@ ROOT = Path(__file__).resolve().parents[3]
 EIGHT = ROOT / "missions" / "examples" / "figure_eight.yaml"
 
 
-def _rates_flown(tmp: Path, feedforward: str, monkeypatch: pytest.MonkeyPatch) -> list[tuple[float, ...]]:
+def _rates_flown(tmp: Path, feedforward: str, flights: list[app.Flight]) -> list[tuple[float, ...]]:
     mission = tmp / f"eight_{feedforward}.yaml"
     mission.write_text(EIGHT.read_text().replace("feedforward: physical", f"feedforward: {feedforward}"))
-    flights: list[app.Flight] = []
-    orig = app.Flight.__init__
-
-    def init(self: app.Flight, *a: Any, **k: Any) -> None:
-        orig(self, *a, **k)
-        flights.append(self)
-
-    monkeypatch.setattr(app.Flight, "__init__", init)
     seen: list[tuple[float, ...]] = []
 
     def tick(mt: float) -> None:
-        sp = flights[0].cascade.setpoint
+        sp = flights[-1].cascade.setpoint  # this call's flight
         if sp is not None:
             seen.append((sp.roll_rate_rad_s, sp.pitch_rate_rad_s, sp.yaw_rate_rad_s))
 
     fly_mission(load_mission(mission), mission_path=str(mission), uri=parse_backend_uri("sim"), flow_url=None,
                 log_path=tmp / f"{feedforward}.csv", seed=0, realtime=False, test_hooks={"position_tick": tick},
                 max_duration_s=9.0)  # fmt: skip
-    assert flights[0].cascade is not None and seen
+    assert seen
     return seen
 
 
 def test_full_feedforward_reaches_the_flights_attitude_loop(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, flights: list[app.Flight]
 ) -> None:
-    full = _rates_flown(tmp_path, "full", monkeypatch)
+    full = _rates_flown(tmp_path, "full", flights)
     assert max(abs(r[0]) + abs(r[1]) for r in full) > 1e-3  # the eight's jerk, as roll/pitch rates
-    physical = _rates_flown(tmp_path, "physical", monkeypatch)
+    physical = _rates_flown(tmp_path, "physical", flights)
     assert all(r == (0.0, 0.0, 0.0) for r in physical)

@@ -10,8 +10,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import pytest
-
 import flightstack.runtime.app as app
 from flightstack.mission.schema import load_mission
 from flightstack.runtime.backends import parse_backend_uri
@@ -22,22 +20,14 @@ HOVER = ROOT / "missions" / "paper" / "case2_hover.yaml"
 
 
 def _fly_with_commands(
-    tmp: Path, commands: list[str], monkeypatch: pytest.MonkeyPatch
+    tmp: Path, commands: list[str], flights: list[app.Flight]
 ) -> tuple[Any, list[dict[str, str]]]:
-    flights: list[app.Flight] = []
-    orig = app.Flight.__init__
-
-    def init(self: app.Flight, *a: Any, **k: Any) -> None:
-        orig(self, *a, **k)
-        flights.append(self)
-
-    monkeypatch.setattr(app.Flight, "__init__", init)
     sent: list[bool] = []
 
     def hook(mt: float) -> None:
         if mt >= 10.0 and not sent:
             for c in commands:
-                flights[0].operator(c)
+                flights[-1].operator(c)  # this call's flight
             sent.append(True)
 
     log = tmp / "op.csv"
@@ -48,24 +38,24 @@ def _fly_with_commands(
         return res, list(csv.DictReader(fh))
 
 
-def test_land_now_lands_and_disarms(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    res, events = _fly_with_commands(tmp_path, ["OPERATOR_LAND"], monkeypatch)
+def test_land_now_lands_and_disarms(tmp_path: Path, flights: list[app.Flight]) -> None:
+    res, events = _fly_with_commands(tmp_path, ["OPERATOR_LAND"], flights)
     modes = [e["detail"] for e in events if e["event"] == "mode"]
     assert any("mission->land" in m for m in modes)
     assert modes[-1].startswith("land->disarmed")
     assert res.exit_code == 1  # the mission itself did not complete
 
 
-def test_kill_needs_confirmation(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    res, events = _fly_with_commands(tmp_path, ["OPERATOR_KILL"], monkeypatch)
+def test_kill_needs_confirmation(tmp_path: Path, flights: list[app.Flight]) -> None:
+    res, events = _fly_with_commands(tmp_path, ["OPERATOR_KILL"], flights)
     assert not any("emergency" in e["detail"] for e in events if e["event"] == "mode")
-    res, events = _fly_with_commands(tmp_path, ["OPERATOR_KILL", "OPERATOR_KILL_CONFIRM"], monkeypatch)
+    res, events = _fly_with_commands(tmp_path, ["OPERATOR_KILL", "OPERATOR_KILL_CONFIRM"], flights)
     assert any("->emergency" in e["detail"] for e in events if e["event"] == "mode")
     assert res.exit_code == 1
 
 
-def test_hand_over_stops_autonomous_commands(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    res, events = _fly_with_commands(tmp_path, ["OPERATOR_HAND_OVER"], monkeypatch)
+def test_hand_over_stops_autonomous_commands(tmp_path: Path, flights: list[app.Flight]) -> None:
+    res, events = _fly_with_commands(tmp_path, ["OPERATOR_HAND_OVER"], flights)
     assert any("->manual" in e["detail"] for e in events if e["event"] == "mode")
     with open(tmp_path / "op.csv", newline="") as fh:
         rows = [r for r in csv.DictReader(fh) if float(r["t_s"]) > 10.0]

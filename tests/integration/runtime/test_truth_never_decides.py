@@ -29,7 +29,9 @@ from sim_backend.backend import SimBackend
 REPO = Path(__file__).resolve().parents[3]
 
 
-def _fly(mission: Path, log: Path, faults: list[str] | None = None) -> tuple[list[dict[str, str]], list[dict[str, str]]]:
+def _fly(
+    mission: Path, log: Path, faults: list[str] | None = None
+) -> tuple[list[dict[str, str]], list[dict[str, str]]]:
     spec = load_mission(mission)
     fly_mission(
         spec, mission_path=str(mission), uri=parse_backend_uri("sim"), flow_url=None, log_path=log,
@@ -72,7 +74,9 @@ def test_poisoned_truth_changes_nothing_but_the_truth_columns(
         assert [ra[c] for c in cols] == [rb[c] for c in cols], ra["t_s"]
     # and the truth columns did see the poison (the test would be empty otherwise)
     assert float(rows_b[len(rows_b) // 2]["x_true_m"]) > 40.0
-    assert [(e["t_s"], e["event"], e["detail"]) for e in ev_a] == [(e["t_s"], e["event"], e["detail"]) for e in ev_b]
+    assert [(e["t_s"], e["event"], e["detail"]) for e in ev_a] == [
+        (e["t_s"], e["event"], e["detail"]) for e in ev_b
+    ]
 
 
 ALLOWED = re.compile(r"_log_row\(|# for the log only|truth\(\) is not None")
