@@ -51,6 +51,7 @@ from flightstack.control.mixer import Mixer
 from flightstack.control.params import ControlParams, NominalVehicle
 from flightstack.control.position import PositionController, PositionOutput
 from flightstack.core.errors import ConfigError, ControlInputError
+from flightstack.core.rotation import quat_to_euler, unit_quat
 from flightstack.core.types import Reference, StateEstimate
 
 _ZERO3 = (0.0, 0.0, 0.0)
@@ -140,16 +141,13 @@ def loop_ratio(position_dt_s: float, attitude_dt_s: float) -> int:
 
 
 def euler_from_quaternion(qw: float, qx: float, qy: float, qz: float) -> tuple[float, float, float]:
-    """ZYX Euler angles (roll, pitch, yaw) [rad] of the unit quaternion ``[w, x, y, z]`` that
-    rotates FRD body vectors into NED (normalised here; the pitch sine is clamped to [-1, 1])."""
-    n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-    if not (math.isfinite(n) and n > 1e-9):
-        raise ControlInputError(f"attitude quaternion is zero or not finite: {(qw, qx, qy, qz)!r}")
-    qw, qx, qy, qz = qw / n, qx / n, qy / n, qz / n
-    roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
-    s = max(-1.0, min(1.0, 2.0 * (qw * qy - qz * qx)))
-    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-    return roll, math.asin(s), yaw
+    """ZYX Euler angles (roll, pitch, yaw) [rad] of the quaternion ``[w, x, y, z]`` that rotates FRD
+    body vectors into NED, normalised first; ``ControlInputError`` when it is zero or not finite."""
+    try:
+        q = unit_quat(qw, qx, qy, qz)
+    except ValueError as exc:
+        raise ControlInputError(f"attitude quaternion {(qw, qx, qy, qz)!r}: {exc}") from None
+    return quat_to_euler(*q)
 
 
 def vehicle_state(
