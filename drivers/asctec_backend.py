@@ -41,6 +41,7 @@ import serial
 
 from drivers import asctec_hl as hl
 from drivers import asctec_ll as ll
+from drivers.plausibility import Rejections, TimeGuard, battery_problem, imu_problem
 from flightstack.core.bus import Latest
 from flightstack.core.errors import BackendUnreachable, CommandRejected, ConfigError, LinkLost
 from flightstack.core.types import (
@@ -396,6 +397,9 @@ class AsctecBackend:
         self._m: dict[str, _RateMeter] = {
             k: _RateMeter() for k in ("poll", "command", "release", "ack", "imu", "status", "rc", "ctrl_out")
         }
+        #: samples dropped by the plausibility checks (drivers/plausibility.py), in link_stats()
+        self.rejections = Rejections()
+        self._hl_imu_time = TimeGuard()
         self.commands_suppressed = 0
         self.commands_invalid = 0
         self.command_timeouts = 0
@@ -899,7 +903,32 @@ class AsctecBackend:
             for m in msgs:
                 self._on_hl(m, t_rx)
 
+    def _implausible(self, what: str, detail: str, t_s: float) -> None:
+        """Drop one implausible sample or frame: counted, reported at most once a second."""
+        line = self.rejections.note(what, detail, t_s)
+        if line is not None:
+            self._event("asctec_implausible", line, logging.WARNING)
+
     def _publish_imu(self, m: ll.ImuCalcData | hl.HlImu, t_s: float) -> None:
+        bad = imu_problem(
+            m.roll_rad,
+            m.pitch_rad,
+            m.yaw_rad,
+            m.rate_x_rad_s,
+            m.rate_y_rad_s,
+            m.rate_z_rad_s,
+            m.acc_x_m_s2,
+            m.acc_y_m_s2,
+            m.acc_z_m_s2,
+        )
+        if bad is not None:
+            self._implausible(bad[0], f"IMU {bad[1]}", t_s)
+            return
+        if isinstance(m, hl.HlImu):
+            why = self._hl_imu_time.check(m.timestamp_us / 1e6, t_s)
+            if why is not None:
+                self._implausible("time", f"HLI_IMU {why}", t_s)
+                return
         self.imu.publish(
             ImuSample(
                 t_s,
@@ -933,6 +962,10 @@ class AsctecBackend:
             # LL_STATUS, then IMU_CALCDATA, so the sample is that many bytes older than its last byte
             self._publish_imu(m, t_rx - self._ll_imu_reply_b * self._byte_time_s)
         elif isinstance(m, ll.LlStatus):
+            why = battery_problem(m.battery_voltage_1_v)
+            if why is not None:  # the whole frame: its mode bits are no more trustworthy
+                self._implausible("battery", f"LL_STATUS {why}", t_rx)
+                return
             self._m["status"].tick(t_rx)
             self._have_status = True
             self._set_motors(m.motors_on, t_rx)
@@ -974,6 +1007,10 @@ class AsctecBackend:
             self._publish_rc(t_rx)
             self._publish_link(t_rx, heartbeat=True)  # STATUS is only 2 Hz on this path
         elif isinstance(m, hl.HlStatus):
+            why = battery_problem(m.battery_voltage_v)
+            if why is not None:
+                self._implausible("battery", f"HLI_STATUS {why}", t_rx)
+                return
             self._m["status"].tick(t_rx)
             self._have_status = True
             self._set_motors(m.motors_running, t_rx)
@@ -1091,6 +1128,7 @@ class AsctecBackend:
                 "commands_invalid": float(self.commands_invalid),
                 "command_timeouts": float(self.command_timeouts),
                 "overrides": float(self.overrides),
+                **self.rejections.stats(),
                 "hover_thrust_cmd": self.thrust_map.hover_cmd,
                 "hover_thrust_cmd_estimate": self.thrust_map.estimate,
                 "baud": float(self.baud),

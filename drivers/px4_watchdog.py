@@ -45,6 +45,7 @@ import logging
 import math
 import select
 import socket
+import struct
 import threading
 import time
 from collections import deque
@@ -55,6 +56,15 @@ from typing import Any
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
+from drivers.mavlink_screen import OTHER_SYSTEM, screen_datagram
+from drivers.plausibility import (
+    Rejections,
+    TimeGuard,
+    accel_problem,
+    battery_problem,
+    imu_problem,
+    position_velocity_problem,
+)
 from drivers.px4_params import PILOT_MODES, Px4Mode, base_mode_for, mode_from_custom, mode_name
 from flightstack.core.bus import Latest
 from flightstack.core.errors import BackendUnreachable, ConfigError
@@ -499,6 +509,10 @@ class VehicleLink:
             "other_system": 0,  # frames from another system id than the autopilot's (not decoded)
         }
         self._last_hb_buf: bytes | None = None
+        self._vehicle_addr: Any = None  # UDP: where the autopilot's heartbeats come from
+        #: samples dropped by the plausibility checks (drivers/plausibility.py), in stats()
+        self.rejections = Rejections()
+        self._time_guards: dict[str, TimeGuard] = {}
         self._replay_hb = threading.Event()
         self.last_left_offboard_s = -math.inf  # monotonic time the gate closed on a heartbeat
         self.last_sp_forward_s = -math.inf  # monotonic time of the last setpoint let through
@@ -613,6 +627,7 @@ class VehicleLink:
     def stats(self) -> dict[str, float]:
         out: dict[str, float] = {f"rx_{k}_hz": v for k, v in self._rates.items()}
         out.update({k: float(v) for k, v in self.n.items()})
+        out.update(self.rejections.stats())
         # the vehicle clock as mapped: offset (local - vehicle) and rate (vehicle s per local s)
         out["clock_offset_s"] = self._tmap.offset_s
         out["clock_rate"] = self._tmap.rate
@@ -654,16 +669,15 @@ class VehicleLink:
                         pass
 
     def _read_vehicle(self, now: float) -> None:
+        if isinstance(self._vconn, mavutil.mavudp):
+            self._read_vehicle_udp(now)
+            return
         conn = self._vconn
-        msock = self._msock
-        assert msock is not None
-        dest = ("127.0.0.1", self.mavsdk_port)
         for _ in range(FRAMES_PER_PASS):
             try:
                 msg = conn.recv_msg()
             except mavlink2.MAVError as exc:
-                self.n["errors"] += 1
-                log.debug("vehicle frame rejected: %s", exc)
+                self._count_decode_error(exc)
                 continue
             except OSError as exc:
                 self.n["errors"] += 1
@@ -671,27 +685,80 @@ class VehicleLink:
                 return
             if msg is None:
                 return
-            mtype = msg.get_type()
-            if mtype == "BAD_DATA":
-                if "signature" in str(getattr(msg, "reason", "")).lower():
-                    self.n["signature_rejects"] += 1
-                else:
-                    self.n["errors"] += 1
-                continue
-            self.n["from_vehicle"] += 1
-            self._counts[mtype] = self._counts.get(mtype, 0) + 1
-            self._state = VehicleState(**{**_state_dict(self._state), "rx_s": now})
-            forward = True
+            self._on_frame(msg, now)
+
+    def _read_vehicle_udp(self, now: float) -> None:
+        """UDP: each datagram screened at C speed (:mod:`drivers.mavlink_screen`) before decoding;
+        replies go only to the address the autopilot's heartbeats come from."""
+        conn = self._vconn
+        sock = conn.port
+        mav = conn.mav
+        for _ in range(FRAMES_PER_PASS):
             try:
-                forward = self._dispatch(msg, mtype, now)
-            except (ValueError, TypeError, AttributeError, KeyError, OverflowError) as exc:
-                self.n["bad_content"] += 1
-                log.debug("dropped %s: %s", mtype, exc)
-            if forward:
+                data, addr = sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:
+                self.n["errors"] += 1
+                log.debug("vehicle link read failed: %s", exc)
+                return
+            verdict, spans = screen_datagram(data, self._target_system)
+            if verdict != "ok":
+                self.n["other_system" if verdict == OTHER_SYSTEM else "errors"] += 1
+                continue
+            for a, b in spans:
                 try:
-                    msock.sendto(msg.get_msgbuf(), dest)
-                except OSError as exc:
-                    log.debug("forward to MAVSDK failed: %s", exc)
+                    msg = mav.decode(bytearray(data[a:b]))
+                except (mavlink2.MAVError, struct.error, ValueError, IndexError, TypeError) as exc:
+                    self._count_decode_error(exc)
+                    continue
+                if msg is None:
+                    self.n["errors"] += 1
+                    continue
+                if self._on_frame(msg, now) and addr != self._vehicle_addr:
+                    self._vehicle_addr = addr
+                    if conn.udp_server:  # pymavlink's udpin writes to every sender it has seen
+                        conn.clients = {addr}
+                        conn.clients_last_alive = {addr: time.time()}
+
+    def _count_decode_error(self, exc: Exception) -> None:
+        if "signature" in str(exc).lower():
+            self.n["signature_rejects"] += 1
+        else:
+            self.n["errors"] += 1
+        log.debug("vehicle frame rejected: %s", exc)
+
+    def _on_frame(self, msg: Any, now: float) -> bool:
+        """One decoded vehicle frame: decode into the mailboxes, forward to MAVSDK. Returns
+        whether it was the autopilot's own heartbeat (the UDP reader learns its address)."""
+        mtype = msg.get_type()
+        if mtype == "BAD_DATA":
+            if "signature" in str(getattr(msg, "reason", "")).lower():
+                self.n["signature_rejects"] += 1
+            else:
+                self.n["errors"] += 1
+            return False
+        self.n["from_vehicle"] += 1
+        self._counts[mtype] = self._counts.get(mtype, 0) + 1
+        hb_before = self._state.heartbeats
+        forward = True
+        try:
+            forward = self._dispatch(msg, mtype, now)
+        except (ValueError, TypeError, AttributeError, KeyError, OverflowError) as exc:
+            self.n["bad_content"] += 1
+            forward = False
+            log.debug("dropped %s: %s", mtype, exc)
+        if self._target_system is None or msg.get_srcSystem() != self._target_system:
+            return False  # another system's frames neither keep the link alive nor reach MAVSDK
+        self._state = VehicleState(**{**_state_dict(self._state), "rx_s": now})
+        if forward:  # what the stack dropped (implausible, not for us) MAVSDK does not need either
+            msock = self._msock
+            assert msock is not None
+            try:
+                msock.sendto(msg.get_msgbuf(), ("127.0.0.1", self.mavsdk_port))
+            except OSError as exc:
+                log.debug("forward to MAVSDK failed: %s", exc)
+        return mtype == "HEARTBEAT" and self._state.heartbeats > hb_before
 
     def _read_mavsdk(self, now: float) -> None:
         msock = self._msock
@@ -760,12 +827,19 @@ class VehicleLink:
             return True
         if self._target_system is not None and msg.get_srcSystem() != self._target_system:
             self.n["other_system"] += 1
-            return True  # another system on the link: MAVSDK may care, we do not
+            return False  # another system on the link: not decoded, not forwarded
         if mtype == "ATTITUDE":
-            self._on_attitude(msg)
+            return self._on_attitude(msg, now)
         elif mtype == "HIGHRES_IMU":
-            if int(msg.fields_updated) & 0x7 and _finite(msg.xacc, msg.yacc, msg.zacc):
-                self._acc = (float(msg.xacc), float(msg.yacc), float(msg.zacc))
+            if int(msg.fields_updated) & 0x7:
+                acc = (float(msg.xacc), float(msg.yacc), float(msg.zacc))
+                why = accel_problem(*acc)
+                if why is not None:
+                    return self._implausible("accel", f"HIGHRES_IMU {why}", now)
+                why = self._time_problem("HIGHRES_IMU", int(msg.time_usec) / 1e6, now)
+                if why is not None:
+                    return self._implausible("time", f"HIGHRES_IMU {why}", now)
+                self._acc = acc
                 self._acc_s = now
         elif mtype == "RC_CHANNELS":
             self._on_rc(msg)
@@ -773,11 +847,13 @@ class VehicleLink:
             v = int(msg.voltage_battery)
             if v != UINT16_MAX:
                 rem = int(msg.battery_remaining)
-                self.sinks.battery.publish_threadsafe(
-                    BatterySample(self.clock(), v / 1000.0, rem / 100.0 if rem >= 0 else None)
-                )
+                sample = BatterySample(self.clock(), v / 1000.0, rem / 100.0 if rem >= 0 else None)
+                why = battery_problem(sample.voltage_v, sample.remaining_frac)
+                if why is not None:
+                    return self._implausible("battery", why, now)
+                self.sinks.battery.publish_threadsafe(sample)
         elif mtype == "LOCAL_POSITION_NED":
-            self._on_local_position(msg)
+            return self._on_local_position(msg, now)
         elif mtype == "EXTENDED_SYS_STATE":
             landed = int(msg.landed_state)
             changed = landed != self._state.landed_state
@@ -854,22 +930,45 @@ class VehicleLink:
         if req is not None and (mode is not Px4Mode.OFFBOARD or not armed):
             self._finish_request(req, new.mode_name)
 
-    def _on_attitude(self, msg: Any) -> None:
+    def _implausible(self, what: str, detail: str, now: float) -> bool:
+        """Drop one implausible sample: counted, reported at most once a second; never forwarded."""
+        line = self.rejections.note(what, detail, now)
+        if line is not None:
+            log.warning("PX4 vehicle link: %s", line)
+            self._emit("implausible", line)
+        return False
+
+    def _time_problem(self, stream: str, vehicle_s: float, now: float) -> str | None:
+        guard = self._time_guards.get(stream)
+        if guard is None:
+            guard = self._time_guards[stream] = TimeGuard()
+        return guard.check(vehicle_s, now)
+
+    def _on_attitude(self, msg: Any, now: float) -> bool:
         r, p, y = float(msg.roll), float(msg.pitch), float(msg.yaw)
         wx, wy, wz = float(msg.rollspeed), float(msg.pitchspeed), float(msg.yawspeed)
         if not _finite(r, p, y, wx, wy, wz):
             self.n["bad_content"] += 1
-            return
-        now_flight = self.clock()
-        ts = self._tmap.to_local(int(msg.time_boot_ms) / 1000.0, now_flight)
-        self._att = (r, p, y, wx, wy, wz)
-        if self._acc is not None and time.monotonic() - self._acc_s <= HIGHRES_FRESH_S:
+            return self._implausible("not_finite", "ATTITUDE", now)
+        acc_fresh = self._acc is not None and time.monotonic() - self._acc_s <= HIGHRES_FRESH_S
+        if acc_fresh:
+            assert self._acc is not None
             ax, ay, az = self._acc
         else:
             # no fresh HIGHRES_IMU: specific force of an unaccelerated body at this attitude
             cp = math.cos(p)
             ax, ay, az = G_M_S2 * math.sin(p), -G_M_S2 * math.sin(r) * cp, -G_M_S2 * math.cos(r) * cp
+        bad = imu_problem(r, p, y, wx, wy, wz, ax, ay, az)
+        if bad is not None:
+            return self._implausible(bad[0], f"ATTITUDE {bad[1]}", now)
+        vehicle_s = int(msg.time_boot_ms) / 1000.0
+        why = self._time_problem("ATTITUDE", vehicle_s, now)
+        if why is not None:
+            return self._implausible("time", f"ATTITUDE {why}", now)
+        ts = self._tmap.to_local(vehicle_s, self.clock())
+        self._att = (r, p, y, wx, wy, wz)
         self.sinks.imu.publish_threadsafe(ImuSample(ts, r, p, y, wx, wy, wz, ax, ay, az))
+        return True
 
     def _on_rc(self, msg: Any) -> None:
         n = int(msg.chancount)
@@ -903,14 +1002,22 @@ class VehicleLink:
             RcSample(self.clock(), roll, pitch, yaw, throttle, override=override, present=present)
         )
 
-    def _on_local_position(self, msg: Any) -> None:
+    def _on_local_position(self, msg: Any, now: float) -> bool:
         vals = (float(msg.x), float(msg.y), float(msg.z), float(msg.vx), float(msg.vy), float(msg.vz))
         if not _finite(*vals):
             self.n["bad_content"] += 1
-            return
-        ts = self._tmap.to_local(int(msg.time_boot_ms) / 1000.0, self.clock())
+            return self._implausible("not_finite", "LOCAL_POSITION_NED", now)
+        bad = position_velocity_problem(*vals)
+        if bad is not None:
+            return self._implausible(bad[0], f"LOCAL_POSITION_NED {bad[1]}", now)
+        vehicle_s = int(msg.time_boot_ms) / 1000.0
+        why = self._time_problem("LOCAL_POSITION_NED", vehicle_s, now)
+        if why is not None:
+            return self._implausible("time", f"LOCAL_POSITION_NED {why}", now)
+        ts = self._tmap.to_local(vehicle_s, self.clock())
         att = self._att or (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self.sinks.local_position.publish_threadsafe(StateEstimate(ts, *vals, *att, healthy=True))
+        return True
 
     # ------------------------------------------------------------------ mode requests / watchdog
     def _on_own_ack(self, msg: Any, now: float) -> None:

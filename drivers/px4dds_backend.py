@@ -41,6 +41,17 @@ from collections.abc import Callable
 from typing import Any
 
 from drivers import px4dds_msgs as m
+from drivers.plausibility import (
+    DEFAULT_MAX_RANGE_M,
+    Rejections,
+    TimeGuard,
+    accel_problem,
+    battery_problem,
+    position_velocity_problem,
+    quaternion_problem,
+    range_problem,
+    rates_problem,
+)
 from drivers.px4_backend import HoverThrustEstimator
 from drivers.px4_params import Px4Mode
 from drivers.px4dds_alloc import TorqueMap, param_names, rotors_from_params
@@ -103,6 +114,10 @@ _M: Any = m  # the generated message classes, for constructing (their array fiel
 PARAMS = ("COM_OF_LOSS_T", "COM_OBL_RC_ACT", "MPC_THR_HOVER")
 #: above this COM_OF_LOSS_T PX4 flies a stale torque too long when the whole companion dies
 MAX_OF_LOSS_T_S = 0.5
+#: topics whose own ``timestamp`` (PX4's boot clock, us) is checked for going back or leaping
+TIMED_TOPICS = frozenset(
+    ("vehicle_attitude", "vehicle_angular_velocity", "sensor_combined", "vehicle_local_position")
+)
 
 
 def read_params_mavlink(url: str, names: tuple[str, ...], timeout_s: float = 8.0) -> dict[str, float]:
@@ -257,6 +272,9 @@ class Px4DdsBackend:
         self._echo: collections.deque[tuple[float, float]] = collections.deque(maxlen=4096)
         self._status_pub_s = -math.inf
         self._detail = ""
+        #: samples dropped by the plausibility checks (drivers/plausibility.py), in link_stats()
+        self.rejections = Rejections()
+        self._time_guards: dict[str, TimeGuard] = {}
         # command side
         self._engaged = False  # the stack flies: only its setpoints go out, the watchdog watches
         self._idle_stream = False  # the backend streams idle until the stack's first setpoint
@@ -293,9 +311,52 @@ class Px4DdsBackend:
             except Exception:  # an event sink must not stop the vehicle link
                 log.exception("event sink failed")
 
+    def _implausible(self, what: str, detail: str, now: float) -> None:
+        """Drop one implausible sample: counted, reported at most once a second."""
+        line = self.rejections.note(what, detail, now)
+        if line is not None:
+            log.warning("PX4 DDS link: %s", line)
+            self._event("px4dds_implausible", line)
+
+    def _screen(self, name: str, s: Any, now: float) -> bool:
+        """The plausibility checks (drivers/plausibility.py) of one telemetry sample."""
+        bad: tuple[str, str] | None = None
+        if name == "vehicle_attitude":
+            why = quaternion_problem(*(float(v) for v in s.q))
+            bad = ("quaternion", why) if why is not None else None
+        elif name == "vehicle_angular_velocity":
+            why = rates_problem(*(float(v) for v in s.xyz))
+            bad = ("rates", why) if why is not None else None
+        elif name == "sensor_combined":
+            why = accel_problem(*(float(v) for v in s.accelerometer_m_s2))
+            bad = ("accel", why) if why is not None else None
+        elif name == "vehicle_local_position":
+            bad = position_velocity_problem(
+                float(s.x), float(s.y), float(s.z), float(s.vx), float(s.vy), float(s.vz)
+            )
+            if bad is None and s.dist_bottom_valid:
+                why = range_problem(float(s.dist_bottom), DEFAULT_MAX_RANGE_M)
+                bad = ("range", why) if why is not None else None
+        elif name == "battery_status":
+            rem = float(s.remaining)
+            why = battery_problem(float(s.voltage_v), rem if 0.0 <= rem <= 1.0 else None)
+            bad = ("battery", why) if why is not None else None
+        if bad is None and name in TIMED_TOPICS:
+            guard = self._time_guards.get(name)
+            if guard is None:
+                guard = self._time_guards[name] = TimeGuard()
+            why = guard.check(int(s.timestamp) / 1e6, now)
+            bad = ("time", why) if why is not None else None
+        if bad is not None:
+            self._implausible(bad[0], f"{name} {bad[1]}", now)
+            return False
+        return True
+
     # ------------------------------------------------------------------ DDS samples (reader thread)
     def _on_sample(self, name: str, s: Any, now: float) -> None:
         self._rx_s = now
+        if not self._screen(name, s, now):
+            return
         if name == "vehicle_status":
             self._status, self._status_s = s, now
             self._on_status(s, now)
@@ -307,10 +368,10 @@ class Px4DdsBackend:
             self._publish_imu(now)
         elif name == "vehicle_odometry":
             if self._rates_src != "vehicle_angular_velocity":
-                av = s.angular_velocity
-                if all(math.isfinite(float(v)) for v in av):
-                    self._rates, self._rates_src = (float(av[0]), float(av[1]), float(av[2])), name
-            if self._att is None and all(math.isfinite(float(v)) for v in s.q):
+                av = [float(v) for v in s.angular_velocity]
+                if rates_problem(*av) is None:
+                    self._rates, self._rates_src = (av[0], av[1], av[2]), name
+            if self._att is None and quaternion_problem(*(float(v) for v in s.q)) is None:
                 self._att = quat_to_euler(*(float(v) for v in s.q))
             self._publish_imu(now)
         elif name == "sensor_combined":
@@ -840,6 +901,7 @@ class Px4DdsBackend:
     def link_stats(self) -> dict[str, float]:
         now = self.clock()
         out: dict[str, float] = {k: float(v) for k, v in self._n.items()}
+        out.update(self.rejections.stats())
         out["setpoint_hz"] = sum(1 for t in self._sp_times if now - t <= RATE_WINDOW_S) / RATE_WINDOW_S
         d = self._dds
         if d is not None:

@@ -6,8 +6,10 @@ hover against the simulated vehicle.
   hangs off): random bytes, truncated MAVLink 2 frames, and well-formed hostile frames (another
   system's heartbeats claiming an armed autopilot, its absurd attitude and an "RC lost"
   RC_CHANNELS, a non-autopilot component of the vehicle's own system, NaN attitude / IMU / local
-  position under the vehicle's own system id). The issue's flow-port flood was 18,500 datagrams
-  in 3 s; the same here.
+  position under the vehicle's own system id, and finite but absurd attitude, rates, specific
+  force, position, velocity, a 0 V battery and time stamps that go back or leap ahead). The
+  issue's flow-port flood was 18,500 datagrams in 3 s: the same rate here, for 1.5 s in
+  `make test` and the full 3 s in `make test-long`.
 - AscTec: the emulator itself interleaves garbage bytes and hostile frames (valid CRC, absurd
   values, unknown descriptors) into its LL serial stream on the pty, at half the 57600 baud line
   rate for 3 s, into every gap between the real answers to the backend's polls (which plan to
@@ -15,7 +17,7 @@ hover against the simulated vehicle.
 
 Each must keep the vehicle link (no link loss, exit code not 3) and either keep autonomy (the
 mission completes) or end in a clean estimator failsafe (a blind descent that lands and disarms),
-with the drops counted in the log's link stats.
+with the drops counted in the log's link stats and the implausible values reported in its events.
 """
 
 from __future__ import annotations
@@ -39,12 +41,11 @@ from drivers.px4_watchdog import free_udp_port
 
 ROOT = Path(__file__).resolve().parents[3]
 ENV = {**os.environ, "MAVLINK20": "1", "PYTHONPATH": str(ROOT)}
-MISSION = "name: flood\nsegments:\n  - takeoff: {altitude_m: 0.7}\n  - hover: {duration_s: 8}\n  - land\n"
-FLOOD_DATAGRAMS = 18_500
-FLOOD_S = 3.0
+FLOOD_RATE_HZ = 18_500 / 3.0  # the issue's flow-port flood: 18,500 datagrams in 3 s
 
-# real-time flights under a flood: minutes of wall time and load-sensitive; `make test-long`
-pytestmark = pytest.mark.long
+
+def _mission(hover_s: float) -> str:
+    return f"name: flood\nsegments:\n  - takeoff: {{altitude_m: 0.7}}\n  - hover: {{duration_s: {hover_s:g}}}\n  - land\n"
 
 
 def _hostile_frames(rng: random.Random) -> list[bytes]:
@@ -62,32 +63,49 @@ def _hostile_frames(rng: random.Random) -> list[bytes]:
         out.append(own.attitude_encode(1, nan, 0.0, nan, 0.0, nan, 0.0).pack(own))
         out.append(own.highres_imu_encode(1, nan, nan, nan, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0x7).pack(own))
         out.append(own.local_position_ned_encode(1, nan, 0.0, nan, 0.0, 0.0, nan).pack(own))
+        out.extend(absurd_own_frames(own))
     rng.shuffle(out)
     return out
 
 
-def _px4_flood(port: int, seed: int) -> dict[str, int]:
+def absurd_own_frames(own: Any) -> list[bytes]:
+    """Well-formed frames under the vehicle's own system id with finite but absurd values, and
+    plausible values with a time stamp that goes back to boot or leaps a day ahead."""
+    return [
+        own.attitude_encode(1, 40.0, -40.0, 1e3, 0.0, 0.0, 0.0).pack(own),  # angles beyond pi
+        own.attitude_encode(1, 0.0, 0.0, 0.0, 1e4, -1e4, 0.0).pack(own),  # rates beyond a gyro's range
+        own.highres_imu_encode(1, 1e4, 0.0, -1e4, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0x7).pack(own),  # 1000 g
+        own.local_position_ned_encode(1, 1e7, -1e7, 5.0, 0.0, 0.0, 0.0).pack(own),  # 10,000 km away
+        own.local_position_ned_encode(1, 0.0, 0.0, -0.5, 300.0, 0.0, 0.0).pack(own),  # 300 m/s
+        own.sys_status_encode(0x3F, 0x3F, 0x3F, 200, 0, -1, 5, 0, 0, 0, 0, 0, 0).pack(own),  # 0 V battery
+        own.attitude_encode(1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0).pack(own),  # time back to 1 ms after boot
+        own.attitude_encode(86_400_000, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0).pack(own),  # a day ahead
+    ]
+
+
+def _px4_flood(port: int, seed: int, flood_s: float) -> dict[str, int]:
     rng = random.Random(seed)
     hostile = _hostile_frames(rng)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sent = {"garbage": 0, "truncated": 0, "hostile": 0, "dropped_by_kernel": 0}
     t0 = time.monotonic()
     try:
-        for i in range(FLOOD_DATAGRAMS):
+        n = int(round(FLOOD_RATE_HZ * flood_s))
+        for i in range(n):
             k = i % 4
             if k == 0:
                 data, kind = rng.randbytes(rng.randint(8, 280)), "garbage"
             elif k == 1:
                 f = hostile[i % len(hostile)]
                 data, kind = f[: rng.randint(3, len(f) - 1)], "truncated"
-            else:
-                data, kind = hostile[i % len(hostile)], "hostile"
+            else:  # every hostile frame in turn (i itself would only ever pick half of them)
+                data, kind = hostile[sent["hostile"] % len(hostile)], "hostile"
             try:
                 sock.sendto(data, ("127.0.0.1", port))
                 sent[kind] += 1
             except BlockingIOError:
                 sent["dropped_by_kernel"] += 1
-            due = t0 + FLOOD_S * (i + 1) / FLOOD_DATAGRAMS
+            due = t0 + (i + 1) / FLOOD_RATE_HZ
             delay = due - time.monotonic()
             if delay > 0.001:
                 time.sleep(delay)
@@ -119,8 +137,19 @@ def _judge(log: Path, rc: int) -> tuple[str, dict[str, Any]]:
     return outcome, meta
 
 
+def test_px4_vehicle_port_flood_short(tmp_path: Path) -> None:
+    """In `make test`: 1.5 s of the flood (9,250 datagrams) in a 4 s hover."""
+    _px4_flood_flight(tmp_path, hover_s=4.0, flood_s=1.5)
+
+
+@pytest.mark.long
 def test_px4_vehicle_port_flood_keeps_the_link(tmp_path: Path) -> None:
-    (tmp_path / "m.yaml").write_text(MISSION)
+    """The issue's full flood: 18,500 datagrams in 3 s in an 8 s hover."""
+    _px4_flood_flight(tmp_path, hover_s=8.0, flood_s=3.0)
+
+
+def _px4_flood_flight(tmp_path: Path, hover_s: float, flood_s: float) -> None:
+    (tmp_path / "m.yaml").write_text(_mission(hover_s))
     port, flow_port = free_udp_port(), free_udp_port()
     vlog = tmp_path / "vehicle.stderr"
     with open(vlog, "wb") as verr:
@@ -163,7 +192,7 @@ def test_px4_vehicle_port_flood_keeps_the_link(tmp_path: Path) -> None:
             stderr=subprocess.PIPE,
         )
         _wait_for(Path(str(log) + ".events.csv"), "takeoff_confirmed", run, 40.0)
-        sent = _px4_flood(port, seed=19)
+        sent = _px4_flood(port, seed=19, flood_s=flood_s)
         out, err = run.communicate(timeout=90.0)
     finally:
         if run is not None and run.poll() is None:
@@ -179,13 +208,27 @@ def test_px4_vehicle_port_flood_keeps_the_link(tmp_path: Path) -> None:
         f"{stats.get('errors')}, bad_content {stats.get('bad_content')}, other_system "
         f"{stats.get('other_system')}, from_vehicle {stats.get('from_vehicle')}"
     )
-    assert sum(sent.values()) == FLOOD_DATAGRAMS
+    assert sum(sent.values()) == int(round(FLOOD_RATE_HZ * flood_s))
     assert stats["errors"] > 0 and stats["bad_content"] > 0, stats  # the drops are counted
     assert stats["other_system"] > 0, stats
+    # the absurd own-id samples were dropped, counted by kind and reported in the event log
+    for kind in ("attitude", "rates", "accel", "position", "velocity", "battery", "time"):
+        assert stats.get(f"implausible_{kind}", 0) > 0, (kind, stats)
+    assert "px4_implausible" in Path(str(log) + ".events.csv").read_text()
 
 
+def test_asctec_serial_flood_short(tmp_path: Path) -> None:
+    """In `make test`: 1.5 s of the saturating flood in a 4 s hover."""
+    _asctec_flood_flight(tmp_path, hover_s=4.0, flood_s=1.5)
+
+
+@pytest.mark.long
 def test_asctec_serial_flood_keeps_the_link(tmp_path: Path) -> None:
-    (tmp_path / "m.yaml").write_text(MISSION)
+    _asctec_flood_flight(tmp_path, hover_s=8.0, flood_s=3.0)
+
+
+def _asctec_flood_flight(tmp_path: Path, hover_s: float, flood_s: float) -> None:
+    (tmp_path / "m.yaml").write_text(_mission(hover_s))
     report = tmp_path / "vehicle.json"
     flow_port = free_udp_port()
     with open(tmp_path / "vehicle.stderr", "wb") as verr:
@@ -199,7 +242,7 @@ def test_asctec_serial_flood_keeps_the_link(tmp_path: Path) -> None:
                 "--report",
                 str(report),
                 "--flood",
-                "after_motors_s=3,duration_s=3,fraction=0.5",
+                f"after_motors_s=3,duration_s={flood_s:g},fraction=0.5",
             ],
             cwd=ROOT,
             env=ENV,
@@ -241,8 +284,11 @@ def test_asctec_serial_flood_keeps_the_link(tmp_path: Path) -> None:
     print(f"asctec flood: {flood}; outcome {outcome} ({run.stdout.decode().strip()}); link {stats}")
     # the line was full: the backend's poll cycle plans to use ``planned_downlink_utilisation``
     # of it, and the flood took at least 80 % of what was left for the whole 3 s
-    spare_b = (1.0 - stats["planned_downlink_utilisation"]) * 5760.0 * 3.0
+    spare_b = (1.0 - stats["planned_downlink_utilisation"]) * 5760.0 * flood_s
     assert flood["bytes"] >= 0.8 * spare_b and flood["chunks"].get("hostile", 0) > 0, (flood, spare_b)
-    assert flood["end_s"] - flood["start_s"] <= 3.5, flood  # bounded in time
+    assert flood["end_s"] - flood["start_s"] <= flood_s + 0.5, flood  # bounded in time
     bad = sum(v for k, v in stats.items() if k.startswith(("crc_errors", "dropped_frames", "garbage_bytes")))
     assert bad > 0, stats  # counted
+    # the emulator's valid-CRC frames with absurd angles and a 0 V battery were dropped, not flown on
+    assert stats.get("implausible_attitude", 0) > 0 and stats.get("implausible_battery", 0) > 0, stats
+    assert "asctec_implausible" in Path(str(log) + ".events.csv").read_text()
