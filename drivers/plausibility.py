@@ -100,6 +100,19 @@ def imu_problem(
     az_m_s2: float,
 ) -> tuple[str, str] | None:
     """(what, detail) for the first implausible part of an IMU sample, or None."""
+    w, a = MAX_RATE_RAD_S, MAX_ACC_M_S2
+    if (  # the common case in one expression: this runs for every IMU sample (250 Hz and more)
+        -MAX_ROLL_RAD <= roll_rad <= MAX_ROLL_RAD
+        and -MAX_PITCH_RAD <= pitch_rad <= MAX_PITCH_RAD
+        and -MAX_YAW_RAD <= yaw_rad <= MAX_YAW_RAD
+        and -w <= p_rad_s <= w
+        and -w <= q_rad_s <= w
+        and -w <= r_rad_s <= w
+        and -a <= ax_m_s2 <= a
+        and -a <= ay_m_s2 <= a
+        and -a <= az_m_s2 <= a
+    ):
+        return None
     d = attitude_problem(roll_rad, pitch_rad, yaw_rad)
     if d is not None:
         return "attitude", d
@@ -165,7 +178,9 @@ class TimeGuard:
         if not math.isfinite(vehicle_s):
             return f"time {vehicle_s}"
         ref_v = self._ref_v
-        if ref_v is None or self._fits(ref_v, self._ref_l, vehicle_s, local_s):
+        if ref_v is None or (
+            0.0 <= vehicle_s - ref_v <= max(0.0, local_s - self._ref_l) * self.LEAP_RATE + self.LEAP_SLACK_S
+        ):
             self._ref_v, self._ref_l = vehicle_s, local_s
             self._cand_n = 0
             return None
