@@ -29,9 +29,10 @@ The limits, each with its physical reason:
 - **Time stamps** (the vehicle's own clock, per stream): a sample older than the stream's last
   accepted one is out of order (dropped); one whose vehicle time leaps ahead of the local time
   elapsed since then by more than 10 % + 0.25 s (clock-rate error and transport jitter) is from
-  no clock we follow. One stray frame cannot capture the stream: the reference moves to a new
+  no clock we follow. Stray frames cannot capture the stream: the reference moves to a new
   time line (a vehicle reboot) only after the stream's accepted samples have stopped for
-  ``resync_s`` and ``resync_samples`` consecutive samples agree with each other.
+  ``resync_s`` and ``resync_samples`` samples on the new line advanced with the local clock
+  for ``resync_s`` (a repeated forged time stamp never does).
 """
 
 from __future__ import annotations
@@ -159,15 +160,25 @@ class TimeGuard:
     LEAP_RATE = 1.1
     LEAP_SLACK_S = 0.25
 
-    __slots__ = ("resync_s", "resync_samples", "_ref_v", "_ref_l", "_cand_v", "_cand_l", "_cand_n")
+    __slots__ = (
+        "resync_s",
+        "resync_samples",
+        "_ref_v",
+        "_ref_l",
+        "_c0_v",
+        "_c0_l",
+        "_cand_v",
+        "_cand_l",
+        "_cand_n",
+    )
 
     def __init__(self, resync_s: float = 0.3, resync_samples: int = 5) -> None:
         self.resync_s = resync_s
         self.resync_samples = resync_samples
         self._ref_v: float | None = None
         self._ref_l = 0.0
-        self._cand_v = 0.0
-        self._cand_l = 0.0
+        self._c0_v = self._c0_l = 0.0  # where the candidate time line started
+        self._cand_v = self._cand_l = 0.0  # its newest sample
         self._cand_n = 0
 
     def _fits(self, ref_v: float, ref_l: float, vehicle_s: float, local_s: float) -> bool:
@@ -184,13 +195,27 @@ class TimeGuard:
             self._ref_v, self._ref_l = vehicle_s, local_s
             self._cand_n = 0
             return None
-        # not on the reference's time line: a candidate for a new one (a reboot) if it persists
+        # Not on the reference's time line: a candidate for a new one (a reboot). A sample that
+        # does not follow the candidate's newest one neither extends nor restarts it (so frames
+        # of a third time line interleaved cannot hold a real reboot off), unless the candidate
+        # has gone quiet for resync_s. The switch needs a candidate that *runs*: its vehicle time
+        # advanced at least half its local time over resync_s, so a stream of frames repeating one
+        # forged time stamp never takes the reference.
         if self._cand_n and self._fits(self._cand_v, self._cand_l, vehicle_s, local_s):
             self._cand_n += 1
-        else:
+            self._cand_v, self._cand_l = vehicle_s, local_s
+        elif not self._cand_n or local_s - self._cand_l >= self.resync_s:
             self._cand_n = 1
-        self._cand_v, self._cand_l = vehicle_s, local_s
-        if self._cand_n >= self.resync_samples and local_s - self._ref_l >= self.resync_s:
+            self._c0_v = self._cand_v = vehicle_s
+            self._c0_l = self._cand_l = local_s
+        span_l = self._cand_l - self._c0_l
+        if (
+            self._cand_n >= self.resync_samples
+            and span_l >= self.resync_s
+            and self._cand_v - self._c0_v >= 0.5 * span_l
+            and local_s - self._ref_l >= self.resync_s
+            and self._cand_v == vehicle_s
+        ):
             self._ref_v, self._ref_l = vehicle_s, local_s
             self._cand_n = 0
             return None

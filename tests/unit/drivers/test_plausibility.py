@@ -90,6 +90,27 @@ def test_time_guard_follows_a_reboot_but_not_a_stray_frame() -> None:
     assert all(o is None for o in outs[first_ok:])
 
 
+def test_time_guard_is_not_captured_by_a_repeated_forged_time_stamp() -> None:
+    g = pl.TimeGuard(resync_s=0.3, resync_samples=5)
+    assert g.check(500.0, 0.0) is None
+    # the real stream stalls for 1 s (a loaded machine) while forged frames say "1 ms after boot"
+    for k in range(200):
+        assert g.check(0.001, 0.005 * k) is not None
+    assert g.check(501.0, 1.0) is None  # the real stream resumes and is still the reference
+
+
+def test_time_guard_follows_a_reboot_through_interleaved_forged_frames() -> None:
+    g = pl.TimeGuard(resync_s=0.3, resync_samples=5)
+    assert g.check(500.0, 0.0) is None
+    ok = []
+    for k in range(200):  # rebooted at 0.01 s local: new time line from 0, forged 86,400 s frames between
+        t = 0.01 + 0.004 * k
+        ok.append(g.check(t - 0.01, t) is None)
+        assert g.check(86_400.0, t) is not None
+    first = ok.index(True)
+    assert all(ok[first:]) and 0.3 <= 0.004 * first <= 0.36
+
+
 def test_rejections_are_counted_by_kind_and_reported_once_a_second() -> None:
     r = pl.Rejections()
     lines = [r.note("rates", "x", 0.001 * k) for k in range(2500)]
