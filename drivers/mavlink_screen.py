@@ -24,13 +24,16 @@ sys comp msgid[3] payload crc[2] [signature 13]``; v1 ``FE len seq sys comp msgi
 
 from __future__ import annotations
 
+import math
 import os
+import struct
 
 os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 from drivers.crc import MAVLINK_CRC_SEED, crc16_reflected
+from drivers.plausibility import accel_problem, attitude_problem, position_velocity_problem, rates_problem
 
 MAGIC_V1 = 0xFE
 MAGIC_V2 = 0xFD
@@ -105,3 +108,52 @@ def screen_datagram(data: bytes, target_system: int | None) -> tuple[str, list[t
     if not spans:
         return (OTHER_SYSTEM if other else GARBAGE), []
     return "ok", spans
+
+
+_ATTITUDE = struct.Struct("<I6f")  # time_boot_ms, roll, pitch, yaw, rollspeed, pitchspeed, yawspeed
+_LOCAL_POSITION_NED = struct.Struct("<I6f")  # time_boot_ms, x, y, z, vx, vy, vz
+_HIGHRES_IMU_ACC = struct.Struct("<Q3f")  # time_usec, xacc, yacc, zacc
+_HIGHRES_IMU_FIELDS_AT = 60  # fields_updated (uint16) after 13 floats
+NAMES = {
+    mavlink2.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE",
+    mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "LOCAL_POSITION_NED",
+    mavlink2.MAVLINK_MSG_ID_HIGHRES_IMU: "HIGHRES_IMU",
+}
+
+
+def frame_value_problem(data: bytes, start: int) -> tuple[int, str, str] | None:
+    """(message id, what, detail) when the frame at ``data[start:]`` (a span from
+    :func:`screen_datagram`) is a high-rate telemetry message whose values fail
+    :mod:`drivers.plausibility`, else None. Unpacked with :mod:`struct` (C speed), so a flood of
+    well-formed frames with absurd values costs no pymavlink decode; the time-stamp checks, which
+    need the stream's state, stay with the decoder."""
+    if data[start] == MAGIC_V2:
+        mlen, hdr = data[start + 1], V2_HEADER
+        msg_id = data[start + 7] | (data[start + 8] << 8) | (data[start + 9] << 16)
+    else:
+        mlen, hdr, msg_id = data[start + 1], V1_HEADER, data[start + 5]
+    if msg_id not in NAMES:
+        return None
+    payload = bytes(data[start + hdr : start + hdr + mlen]).ljust(MSG_INFO[msg_id][1], b"\0")
+    why: str | None
+    if msg_id == mavlink2.MAVLINK_MSG_ID_ATTITUDE:
+        _, r, p, y, wx, wy, wz = _ATTITUDE.unpack_from(payload)
+        if not all(math.isfinite(v) for v in (r, p, y, wx, wy, wz)):
+            return msg_id, "not_finite", "ATTITUDE"
+        why = attitude_problem(r, p, y)
+        if why is not None:
+            return msg_id, "attitude", f"ATTITUDE {why}"
+        why = rates_problem(wx, wy, wz)
+        return (msg_id, "rates", f"ATTITUDE {why}") if why is not None else None
+    if msg_id == mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+        vals = _LOCAL_POSITION_NED.unpack_from(payload)[1:]
+        if not all(math.isfinite(v) for v in vals):
+            return msg_id, "not_finite", "LOCAL_POSITION_NED"
+        bad = position_velocity_problem(*vals)
+        return (msg_id, bad[0], f"LOCAL_POSITION_NED {bad[1]}") if bad is not None else None
+    fields = payload[_HIGHRES_IMU_FIELDS_AT] | (payload[_HIGHRES_IMU_FIELDS_AT + 1] << 8)
+    if not fields & 0x7:
+        return None
+    _, ax, ay, az = _HIGHRES_IMU_ACC.unpack_from(payload)
+    why = accel_problem(ax, ay, az)
+    return (msg_id, "accel", f"HIGHRES_IMU {why}") if why is not None else None

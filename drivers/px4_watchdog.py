@@ -56,7 +56,14 @@ from typing import Any
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-from drivers.mavlink_screen import OTHER_SYSTEM, screen_datagram
+from drivers.mavlink_screen import (
+    MAGIC_V1,
+    MAGIC_V2,
+    NAMES,
+    OTHER_SYSTEM,
+    frame_value_problem,
+    screen_datagram,
+)
 from drivers.plausibility import (
     Rejections,
     TimeGuard,
@@ -693,6 +700,10 @@ class VehicleLink:
         conn = self._vconn
         sock = conn.port
         mav = conn.mav
+        # values checked from the raw payload before any decode (unsigned links only: a signed
+        # link verifies the signature first, in pymavlink's decode)
+        prescreen = self.signing_key is None and self._target_system is not None
+        sys_at = {MAGIC_V2: 5, MAGIC_V1: 3}
         for _ in range(FRAMES_PER_PASS):
             try:
                 data, addr = sock.recvfrom(65535)
@@ -707,6 +718,11 @@ class VehicleLink:
                 self.n["other_system" if verdict == OTHER_SYSTEM else "errors"] += 1
                 continue
             for a, b in spans:
+                if prescreen and data[a + sys_at[data[a]]] == self._target_system:
+                    bad = frame_value_problem(data, a)
+                    if bad is not None:
+                        self._drop_own(bad, now)
+                        continue
                 try:
                     msg = mav.decode(bytearray(data[a:b]))
                 except (mavlink2.MAVError, struct.error, ValueError, IndexError, TypeError) as exc:
@@ -720,6 +736,17 @@ class VehicleLink:
                     if conn.udp_server:  # pymavlink's udpin writes to every sender it has seen
                         conn.clients = {addr}
                         conn.clients_last_alive = {addr: time.time()}
+
+    def _drop_own(self, bad: tuple[int, str, str], now: float) -> None:
+        """An autopilot frame whose values failed the raw-payload check: counted like a decoded one."""
+        msg_id, what, detail = bad
+        mtype = NAMES[msg_id]
+        self.n["from_vehicle"] += 1
+        self._counts[mtype] = self._counts.get(mtype, 0) + 1
+        self._state = VehicleState(**{**_state_dict(self._state), "rx_s": now})
+        if what == "not_finite":
+            self.n["bad_content"] += 1
+        self._implausible(what, detail, now)
 
     def _count_decode_error(self, exc: Exception) -> None:
         if "signature" in str(exc).lower():

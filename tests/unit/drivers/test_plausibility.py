@@ -151,6 +151,23 @@ def test_screen_rejects_garbage_truncation_bad_crc_and_other_systems() -> None:
     assert screen_datagram(a + _att(OTHER, 1), 1) == ("ok", [(0, len(a))])
 
 
+def test_raw_payload_check_names_absurd_telemetry_without_a_decode() -> None:
+    from drivers.mavlink_screen import frame_value_problem
+
+    assert frame_value_problem(_att(OWN, 5, roll=0.1), 0) is None
+    assert frame_value_problem(_att(OWN, 0), 0) is None  # an all-zero payload, truncated to 1 byte on the wire
+    bad = frame_value_problem(_att(OWN, 5, roll=40.0), 0)
+    assert bad is not None and bad[1] == "attitude"
+    imu = bytes(OWN.highres_imu_encode(5, 1e4, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 7).pack(OWN))
+    assert frame_value_problem(imu, 0)[1] == "accel"  # type: ignore[index]
+    imu_no_acc = bytes(OWN.highres_imu_encode(5, 1e4, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0x38).pack(OWN))
+    assert frame_value_problem(imu_no_acc, 0) is None  # the accelerometer fields are not claimed
+    lpos = bytes(OWN.local_position_ned_encode(5, 0, 0, 0, 0, math.nan, 0).pack(OWN))
+    assert frame_value_problem(lpos, 0)[1] == "not_finite"  # type: ignore[index]
+    hb = bytes(OWN.heartbeat_encode(2, 12, 0, 0, 3, 3).pack(OWN))
+    assert frame_value_problem(_att(OWN, 5) + hb, len(_att(OWN, 5))) is None
+
+
 def test_screen_is_cheap_on_random_bytes() -> None:
     rng = random.Random(5)
     data = [rng.randbytes(rng.randint(8, 280)) for _ in range(5000)]
