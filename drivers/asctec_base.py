@@ -45,7 +45,7 @@ G_M_S2 = 9.80665
 # Paper Sec. 5: Hummingbird 675 g with sensors.
 DEFAULT_MASS_KG = 0.675
 # Full collective (4095) assumed to be the RotorS Hummingbird's 4 x k_f x w_max^2 = 24.0 N
-# (hummingbird-params.md); hover = m g / 24.0 N x 4095. Refined online in flight (HoverThrustMap).
+# (docs/vehicle.md#hummingbird); hover = m g / 24.0 N x 4095. Refined online in flight (HoverThrustMap).
 DEFAULT_FULL_THRUST_N = 24.0
 DEFAULT_HOVER_THRUST_CMD = round(DEFAULT_MASS_KG * G_M_S2 / DEFAULT_FULL_THRUST_N * ll.THRUST_MAX_CMD)
 

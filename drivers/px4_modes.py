@@ -82,8 +82,9 @@ class Px4ModeControl(Px4Setpoints):
     async def _spool_up(self, link: VehicleLink, spoolup_s: float) -> None:
         """Stream idle until PX4's COM_SPOOLUP_TIME has passed since arming.
 
-        PX4 ignores the setpoints for that long after arming (px4-offboard-observed.md); waiting
-        here means the stack's take-off (and its mission clock) starts when PX4 flies them.
+        PX4 ignores the setpoints for that long after arming
+        (docs/px4.md#px4-v115-offboard-behaviour); waiting here means the stack's take-off (and its
+        mission clock) starts when PX4 flies them.
         """
         assert self._offboard is not None
         idle = self._idle_attitude(0.0)

@@ -15,7 +15,7 @@ MAVSDK 4.1 needs and what a real PX4 v1.15 SITL did (measured there). In short:
   RC unless ``COM_RC_IN_MODE`` = 4); ``COM_OF_LOSS_T`` offboard loss -> ``COM_OBL_RC_ACT``;
   RC loss -> ``NAV_RCL_ACT`` unless ``COM_RCL_EXCEPT`` bit 2 in offboard; stick override with
   ``COM_RC_OVERRIDE`` bit 1; spool-up, pre-flight and landed auto-disarm; and after a disarm the
-  vehicle returns to the last user-selected mode, OFFBOARD included (observed quirk 1). Without a
+  vehicle returns to the last user-selected mode, OFFBOARD included (docs/px4.md, quirk 1). Without a
   vehicle position estimate (the paper's setup: the companion has the PX4FLOW, PX4 has none)
   HOLD, POSCTL and RETURN cannot run: failsafes degrade to Altitude with RC, else descend.
 - Telemetry at PX4-like onboard-link rates: ATTITUDE 250 Hz, HIGHRES_IMU 250 Hz,

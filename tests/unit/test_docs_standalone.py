@@ -42,8 +42,6 @@ OUTSIDE_PATHS = ("../shared", "/work/shared", "shared/reference/", "shared/seeds
 # replacements listed for them after merging and then empties this set (the test fails on an
 # entry that no longer has a hit, so the set cannot go stale).
 PENDING: set[str] = {
-    "drivers/asctec_backend.py",
-    "drivers/px4_backend.py",
     "flightstack/estimation/estimator.py",
     "flightstack/estimation/params.py",
 }
