@@ -27,15 +27,11 @@ from drivers.asctec_io import (
     _Writer,
 )
 from drivers.plausibility import Rejections, TimeGuard
-from flightstack.core.bus import Latest
+from flightstack.core.backend import SensorStreams
 from flightstack.core.errors import ConfigError
 from flightstack.core.types import (
     AttitudeThrustCommand,
-    BatterySample,
-    FlowSample,
-    ImuSample,
     LinkStatus,
-    RangeSample,
     RcSample,
 )
 
@@ -110,7 +106,7 @@ class _MotorSequence:
 
 
 
-class AsctecBackendBase:
+class AsctecBackendBase(SensorStreams):
     """A layer of :class:`drivers.asctec_backend.AsctecBackend` (see the module docstring)."""
 
     def __init__(
@@ -163,12 +159,7 @@ class AsctecBackendBase:
         self._byte_time_s = 10.0 / baud
         self._ll_imu_reply_b = ll.ACK_LEN_B + ll.frame_len(ll.PD_LLSTATUS) + ll.frame_len(ll.PD_IMUCALCDATA)
 
-        self.imu: Latest[ImuSample] = Latest()
-        self.flow: Latest[FlowSample] = Latest()
-        self.range: Latest[RangeSample] = Latest()
-        self.rc: Latest[RcSample] = Latest()
-        self.battery: Latest[BatterySample] = Latest()
-        self.link: Latest[LinkStatus] = Latest()
+        self.open_streams()
         self.ctrl_out: ll.CtrlOut | None = None  # LL CONTROLLER_OUTPUT when polled
 
         self._ser: Any = None

@@ -27,15 +27,10 @@ from mavsdk.asyncio.plugins.param import ParamAsync
 from drivers.px4_hover import HoverThrustEstimator
 from drivers.px4_params import POSITION_SOURCES, ParamFinding, Px4Mode
 from drivers.px4_watchdog import VehicleLink
+from flightstack.core.backend import SensorStreams
 from flightstack.core.bus import Latest
 from flightstack.core.errors import BackendError, ConfigError, LinkLost
 from flightstack.core.types import (
-    BatterySample,
-    FlowSample,
-    ImuSample,
-    LinkStatus,
-    RangeSample,
-    RcSample,
     StateEstimate,
 )
 
@@ -50,7 +45,7 @@ FALLBACK_CHAINS: dict[str, tuple[Px4Mode, ...]] = {
 }
 
 
-class Px4BackendBase:
+class Px4BackendBase(SensorStreams):
     """Configuration, mailboxes, counters and events of :class:`drivers.px4_backend.Px4Backend`."""
 
     def __init__(
@@ -136,12 +131,7 @@ class Px4BackendBase:
         self._hover_logged = math.nan
         self.hover_applied_norm: float | None = hover_thrust_norm  # what the newton map uses
 
-        self.imu: Latest[ImuSample] = Latest()
-        self.flow: Latest[FlowSample] = Latest()  # the PX4FLOW comes through the --flow source
-        self.range: Latest[RangeSample] = Latest()
-        self.rc: Latest[RcSample] = Latest()
-        self.battery: Latest[BatterySample] = Latest()
-        self.link: Latest[LinkStatus] = Latest()
+        self.open_streams()  # the PX4FLOW comes through the --flow source
         self.local_position: Latest[StateEstimate] = Latest()
 
         self.param_values: dict[str, float] = {}

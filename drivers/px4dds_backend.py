@@ -55,6 +55,7 @@ from drivers.plausibility import (
 from drivers.px4_backend import HoverThrustEstimator
 from drivers.px4_params import Px4Mode
 from drivers.px4dds_alloc import TorqueMap, param_names, rotors_from_params
+from flightstack.core.backend import SensorStreams
 from flightstack.core.bus import Latest
 from flightstack.core.errors import BackendError, BackendUnreachable, CommandRejected, ConfigError, LinkLost
 from flightstack.core.rotation import quat_to_euler
@@ -62,11 +63,9 @@ from flightstack.core.types import (
     AttitudeThrustCommand,
     BatterySample,
     CommandLevel,
-    FlowSample,
     ImuSample,
     LinkStatus,
     MotorCommand,
-    RangeSample,
     RcSample,
     StateEstimate,
     ThrustTorqueCommand,
@@ -161,7 +160,7 @@ def read_params_mavlink(url: str, names: tuple[str, ...], timeout_s: float = 8.0
         conn.close()
 
 
-class Px4DdsBackend:
+class Px4DdsBackend(SensorStreams):
     """:class:`~flightstack.core.backend.VehicleBackend` for PX4 offboard thrust-and-torque.
 
     Parameters
@@ -243,12 +242,7 @@ class Px4DdsBackend:
         self.fallback_chain = FALLBACK_CHAINS[position_source]
         self._given_params = dict(params) if params is not None else None
 
-        self.imu: Latest[ImuSample] = Latest()
-        self.flow: Latest[FlowSample] = Latest()
-        self.range: Latest[RangeSample] = Latest()
-        self.rc: Latest[RcSample] = Latest()
-        self.battery: Latest[BatterySample] = Latest()
-        self.link: Latest[LinkStatus] = Latest()
+        self.open_streams()
         self.local_position: Latest[StateEstimate] = Latest()
 
         self.param_values: dict[str, float] = {}

@@ -34,17 +34,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flightstack.core.bus import Latest
+from flightstack.core.backend import SensorStreams
 from flightstack.core.errors import CommandRejected, LinkLost
 from flightstack.core.types import (
     AttitudeThrustCommand,
-    BatterySample,
     CommandLevel,
-    FlowSample,
     ImuSample,
     LinkStatus,
     MotorCommand,
-    RangeSample,
     RcSample,
     TruthSample,
 )
@@ -120,7 +117,7 @@ class FaultWindow:
         }
 
 
-class SimBackend:
+class SimBackend(SensorStreams):
     """Simulator backend. ``realtime=False`` requires a :class:`LockstepEventLoop`."""
 
     name = "sim"
@@ -145,12 +142,7 @@ class SimBackend:
         self._script_changed = False
         self._rc_dirty = False
         self.sim = Simulation(config, np.random.default_rng(seed))
-        self.imu: Latest[ImuSample] = Latest()
-        self.flow: Latest[FlowSample] = Latest()
-        self.range: Latest[RangeSample] = Latest()
-        self.rc: Latest[RcSample] = Latest()
-        self.battery: Latest[BatterySample] = Latest()
-        self.link: Latest[LinkStatus] = Latest()
+        self.open_streams()
         self._lock = threading.Lock()
         self._armed = False
         self._released = False  # control handed to the (scripted) pilot

@@ -39,6 +39,19 @@ from flightstack.core.types import (
 )
 
 
+class SensorStreams:
+    """The six streams of :class:`VehicleBackend`, as fresh ``Latest`` mailboxes: a backend
+    inherits this and calls ``self.open_streams()`` in its constructor."""
+
+    def open_streams(self) -> None:
+        self.imu: Latest[ImuSample] = Latest()
+        self.flow: Latest[FlowSample] = Latest()
+        self.range: Latest[RangeSample] = Latest()
+        self.rc: Latest[RcSample] = Latest()
+        self.battery: Latest[BatterySample] = Latest()
+        self.link: Latest[LinkStatus] = Latest()
+
+
 @runtime_checkable
 class VehicleBackend(Protocol):
     name: str
