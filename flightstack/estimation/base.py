@@ -4,18 +4,7 @@ Pure code: every method takes the time (or a sample carrying the time it was tak
 here reads a clock or does I/O. Called at sensor rate (IMU 100-1000 Hz, flow ~100 Hz, sonar
 ~10 Hz) so the per-call work is plain floats and small fixed-size arithmetic.
 
-Conventions (core/types.py FlowSample; MAVLink OPTICAL_FLOW_RAD)
-----------------------------------------------------------------
-For body velocity (v_x, v_y) FRD, body rates (w_x, w_y), distance along the optical axis d and
-integration time dt, the camera reports ``integrated_x = (w_x - v_y/d) dt``,
-``integrated_y = (w_y + v_x/d) dt`` and ``integrated_*gyro = w dt`` (+ its gyro bias). So the
-gyro-compensated flow rates give the body velocity
-
-    v_x = +(integrated_y - integrated_ygyro)/dt * d,   v_y = -(integrated_x - integrated_xgyro)/dt * d,
-
-with ``d = h / (cos(roll) cos(pitch))`` for height h over a flat floor (EKF2's
-``range = hagl / R(2,2)`` tilt compensation). The sonar measures along the same axis, so the
-height is ``h = range * cos(roll) cos(pitch)``. NED world: ``z = -h``, the floor at z = 0.
+Flow and sonar conventions: :mod:`~flightstack.estimation.flow`.
 
 Both pipelines
 --------------
@@ -40,30 +29,40 @@ height, and what its estimate and confidences are (the abstract methods below).
 from __future__ import annotations
 
 import math
-from abc import ABC, abstractmethod
 
 from flightstack.core.errors import ConfigError
 from flightstack.core.types import FlowSample, ImuSample, RangeSample, StateEstimate
-from flightstack.estimation.attitude import FlowGyroBias, HistEntry, ImuHistory, ned_acceleration
+from flightstack.estimation.attitude import FlowGyroBias, ImuHistory, ned_acceleration
+from flightstack.estimation.flow import body_velocity, velocity_std
 from flightstack.estimation.health import sensor_health
 from flightstack.estimation.integrity import IntegrityMonitors
 from flightstack.estimation.interface import REASON_INTEGRITY_PREFIX
-from flightstack.estimation.kalman import GROUND_VAR, kf_predict, set_ground
+from flightstack.estimation.kalman import initial_axes, kf_predict, set_ground
 from flightstack.estimation.params import EstimatorParams
+from flightstack.estimation.pipeline import PipelineContract
 from flightstack.estimation.vertical import FloorContact, HeightFilter, ThrustModel
 
 _isfinite = math.isfinite
 _sin = math.sin
 _cos = math.cos
-_sqrt = math.sqrt
 
-# Vertical velocity learning of the thrust ratio only near vertical rest (a climb or descent is
-# where the thrust is not m g).
+# The thrust ratio is learnt only below this vertical speed.
 _THRUST_SCALE_MAX_VZ_M_S = 0.1
 # Vertical kinematics check suspended this long after leaving the sonar dead zone.
 _DZ_EXIT_GRACE_S = 1.0
 
-#: The counters of :meth:`Estimator.stats`, in their order.
+#: The counters of :meth:`Estimator.stats`: ``imu/flow/range_accepted``; ``rejected_low_quality``
+#: (flow below min_flow_quality), ``rejected_stale`` (any kind; split in ``stale_imu/flow/range``),
+#: ``rejected_nonfinite`` (any kind), ``rejected_flow_interval``, ``rejected_flow_rate`` (beyond
+#: flow_max_rate_rad_s), ``rejected_tilt`` (flow or sonar beyond max_tilt_rad),
+#: ``rejected_no_attitude`` (before the first IMU sample); ``flow_below_min_height`` (not used
+#: near the floor, not a fault), ``flow_innovation_rejected`` and ``flow_resets`` (fused gate);
+#: ``range_out_of_range`` (0, beyond max, or below min away from the floor), ``range_dead_zone``
+#: (below-minimum readings while bridging), ``range_outliers`` and ``range_resets`` (gate,
+#: consistent-outlier re-initialisations); ``dead_zone_entries``, ``imu_dt_clamped``,
+#: ``history_underrun`` (a measurement older than the kept history), ``xy_resets``,
+#: ``thrust_rejected``; ``range_timeout_resets`` (height reset by the sonar fusion timeout),
+#: ``integrity_trips``.
 COUNTERS = (
     "imu_accepted", "flow_accepted", "range_accepted",
     "rejected_low_quality", "rejected_stale", "rejected_nonfinite",
@@ -75,13 +74,23 @@ COUNTERS = (
     "range_timeout_resets", "integrity_trips",
 )
 
-#: A pipeline's estimate: position, velocity (NED) and their 1-sigma confidences.
-PipelineState = tuple[
-    float, float, float, float, float, float, tuple[float, float, float], tuple[float, float, float]
-]
+
+def _in_order(n: dict[str, int], t: float, t_last: float | None, t_imu: float | None, stale_s: float,
+              stale_key: str) -> bool:
+    """A flow or sonar sample taken at ``t`` is newer than the last one of its kind, at most
+    ``stale_s`` older than the newest IMU sample, and there is an attitude to use it with;
+    otherwise it is counted (``rejected_stale`` and ``stale_key``, or ``rejected_no_attitude``)."""
+    if (t_last is not None and t <= t_last) or (t_imu is not None and t_imu - t > stale_s):
+        n["rejected_stale"] += 1
+        n[stale_key] += 1
+        return False
+    if t_imu is None:
+        n["rejected_no_attitude"] += 1
+        return False
+    return True
 
 
-class Estimator(ABC):
+class Estimator(PipelineContract):
     """PX4FLOW position estimator; ``Estimator(params)`` builds the pipeline ``params.mode`` names.
 
     Parameters
@@ -118,7 +127,6 @@ class Estimator(ABC):
         self._cos_max_tilt = _cos(p.max_tilt_rad)
         self._qa = p.acc_noise_m_s2 * p.acc_noise_m_s2
         self._qb = p.acc_bias_noise_m_s3 * p.acc_bias_noise_m_s3
-        self._q_span = float(255 - p.min_flow_quality)
         self._gyro_from_imu = p.flow_gyro_source == "imu"
         self._track_bias = not self._gyro_from_imu and p.flow_gyro_bias_ref != "none"
         self._dz_top_m = p.range_min_m + p.dead_zone_margin_m
@@ -148,79 +156,15 @@ class Estimator(ABC):
         self._range_m = math.nan
         # one Kalman axis per NED direction (kalman.py); paper keeps kz as its sonar gate and
         # kx, ky for the accelerometer bias learnt on the ground
-        b0 = p.acc_bias_init_m_s2 * p.acc_bias_init_m_s2
-        self._kx = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, GROUND_VAR, 0.0, b0]
-        self._ky = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, GROUND_VAR, 0.0, b0]
-        self._kz = [0.0, 0.0, 0.0, GROUND_VAR, 0.0, 0.0, GROUND_VAR, 0.0, b0]
-        if not p.initially_on_ground:
-            # unknown height and velocity until the sensors speak
-            self._kz[3] = 25.0
-            self._kx[6] = self._ky[6] = self._kz[6] = 1.0
+        self._kx, self._ky, self._kz = initial_axes(p.acc_bias_init_m_s2, p.initially_on_ground)
         # vertical channel (vertical.py) and integrity (integrity.py)
         self._floor = FloorContact()
         self._thrust = ThrustModel(p.g_m_s2)
         self._mon = IntegrityMonitors(p, self._n, self._thrust, self._sigmas)
         self._vert = HeightFilter(p, self._kz, self._hist, self._n, self._mon)
 
-    # ------------------------------------------------------------------ the pipeline's part
-
-    @abstractmethod
-    def _predict_air(self, dt: float, an: float, ae: float, ad: float, roll: float, pitch: float) -> None:
-        """One IMU step in the air, after the vertical filter's prediction (mean NED
-        acceleration over the step ``an, ae, ad``)."""
-
-    @abstractmethod
-    def _height(self) -> float:
-        """The estimated height above the floor now, m."""
-
-    @abstractmethod
-    def _velocity(self) -> tuple[float, float, float]:
-        """The estimated NED velocity now, m/s."""
-
-    @abstractmethod
-    def _flow_height(self, e_mid: HistEntry) -> float:
-        """The height that scales a flow sample whose interval is centred on history entry ``e_mid``."""
-
-    @abstractmethod
-    def _flow_update(self, t: float, dt: float, e_mid: HistEntry, cr: float, sr: float, cp: float,
-                     sp: float, vbx: float, vby: float, sig_v: float, h: float) -> tuple[bool, float, float]:
-        """Take one gyro-compensated flow body velocity ``(vbx, vby)`` (1-sigma ``sig_v``) at
-        height ``h``; returns (accepted, the measured NED velocity north, east)."""
-
-    @abstractmethod
-    def _state(self, t_s: float) -> PipelineState:
-        """Position, velocity and their 1-sigma confidences at ``t_s``."""
-
-    @abstractmethod
-    def _sigmas(self, t: float) -> tuple[float, float, float]:
-        """1-sigma horizontal position, horizontal velocity and height (variance_growth)."""
-
-    @abstractmethod
-    def _flow_low_quality(self, dt: float) -> None:
-        """A flow sample below ``min_flow_quality`` (integration time ``dt``) was rejected."""
-
-    @abstractmethod
-    def _dead_zone_entered(self, t_imu: float) -> None:
-        """The sonar has just read below its minimum near the floor (take-off, landing)."""
-
-    @abstractmethod
-    def _below_min_reading(self, lo_m: float) -> None:
-        """A dead-zone reading: the sonar says the height is below ``lo_m``."""
-
-    @abstractmethod
-    def _range_taken(self, t: float, h: float, reset: bool) -> None:
-        """The vertical filter took sonar height ``h`` (``reset``: re-initialised to it)."""
-
-    @abstractmethod
-    def _take_off(self, t_s: float) -> None:
-        """The runtime's take-off call, after the ground state."""
-
-    @abstractmethod
-    def _reset_xy(self) -> None:
-        """x, y = 0 now (the Kalman axes are reset by the caller)."""
-
-    def _ground_state(self) -> None:
-        """On the ground: z = 0, at rest; x, y where they are (a pipeline extends it)."""
+    def _filters_to_ground(self) -> None:
+        """On the ground: the Kalman axes at rest, z = 0; x, y where they are."""
         set_ground(self._kz, True)
         set_ground(self._kx, False)
         set_ground(self._ky, False)
@@ -316,14 +260,7 @@ class Estimator(ABC):
         ):
             n["rejected_nonfinite"] += 1
             return
-        t_imu = self._t_imu
-        t_last = self._t_flow_last
-        if (t_last is not None and t <= t_last) or (t_imu is not None and t_imu - t > p.flow_stale_s):
-            n["rejected_stale"] += 1
-            n["stale_flow"] += 1
-            return
-        if t_imu is None:
-            n["rejected_no_attitude"] += 1
+        if not _in_order(n, t, self._t_flow_last, self._t_imu, p.flow_stale_s, "stale_flow"):
             return
         self._t_flow_last = t
         self._flow_quality = q
@@ -390,20 +327,8 @@ class Estimator(ABC):
             h = p.flow_min_height_m
         d = h / r33
         inv_dt = 1.0 / dt
-        fxr = (ix - gx) * inv_dt
-        fyr = (iy - gy) * inv_dt
-        vbx = fyr * d
-        vby = -fxr * d
-        # EKF2 calcOptFlowMeasVar: linear in quality between best and worst, white-noise scaled
-        w = (q - p.min_flow_quality) / self._q_span if self._q_span >= 1.0 else 0.0
-        if w > 1.0:
-            w = 1.0
-        elif w < 0.0:
-            w = 0.0
-        sig_rate = (p.flow_noise_best_rad_s * w + p.flow_noise_worst_rad_s * (1.0 - w)) * _sqrt(
-            p.flow_noise_ref_interval_s * inv_dt
-        )
-        sig_v = sig_rate * d
+        vbx, vby = body_velocity(ix, iy, gx, gy, inv_dt, d)
+        sig_v = velocity_std(p, q, inv_dt, d)
         ok, vm_n, vm_e = self._flow_update(t, dt, e_mid, cr, sr, cp, sp, vbx, vby, sig_v, h)
         if not self._mon.failed:
             self._mon.flow_step(t, dt, vm_n, vm_e)
@@ -428,14 +353,7 @@ class Estimator(ABC):
         if not (_isfinite(t) and _isfinite(r)):
             n["rejected_nonfinite"] += 1
             return
-        t_imu = self._t_imu
-        t_last = self._t_range_last
-        if (t_last is not None and t <= t_last) or (t_imu is not None and t_imu - t > p.range_stale_s):
-            n["rejected_stale"] += 1
-            n["stale_range"] += 1
-            return
-        if t_imu is None:
-            n["rejected_no_attitude"] += 1
+        if not _in_order(n, t, self._t_range_last, self._t_imu, p.range_stale_s, "stale_range"):
             return
         self._t_range_last = t
         self._range_m = r
@@ -449,7 +367,7 @@ class Estimator(ABC):
         e = self._hist.at(t)
         if r < lo:
             if self._height_known and self._height() < self._dz_top_m:
-                self._dead_zone_reading(t, t_imu, lo)
+                self._dead_zone_reading(t, lo)
             else:
                 n["range_out_of_range"] += 1
             return
@@ -475,7 +393,7 @@ class Estimator(ABC):
             self._floor.release()
             self._height_known = True
 
-    def _dead_zone_reading(self, t: float, t_imu: float, lo: float) -> None:
+    def _dead_zone_reading(self, t: float, lo: float) -> None:
         """The expected below-minimum reading near the floor (take-off, landing): bridged, not a fault."""
         n = self._n
         n["range_dead_zone"] += 1
@@ -485,7 +403,7 @@ class Estimator(ABC):
             self._dz_active = True
             self._t_dz_start = t
             n["dead_zone_entries"] += 1
-            self._dead_zone_entered(t_imu)
+            self._dead_zone_entered()
         if t - self._t_dz_start <= self.params.dead_zone_max_s:
             self._t_range_ok = t
         self._below_min_reading(lo)
@@ -505,22 +423,15 @@ class Estimator(ABC):
         if not (_isfinite(thrust_n) and _isfinite(mass_kg) and thrust_n >= 0.0 and mass_kg > 0.0):
             self._n["thrust_rejected"] += 1
             return
-        th = self._thrust
-        th.thrust_n = thrust_n
-        th.mass_kg = mass_kg
-        t_prev = th.t_s
-        th.t_s = t_s
         p = self.params
-        if (
-            t_prev is None or self._on_ground or self._dz_active or thrust_n <= 0.0
-            or self._t_range_ok is None or t_s - self._t_range_ok > p.range_timeout_s
+        t_ok = self._t_range_ok
+        # the ratio is learnt only in the air, above the dead zone, with the sonar seeing the
+        # vehicle near vertical rest (a climb or descent is where the thrust is not m g)
+        sonar_hover = not (
+            self._on_ground or self._dz_active or t_ok is None or t_s - t_ok > p.range_timeout_s
             or abs(self._velocity()[2]) > _THRUST_SCALE_MAX_VZ_M_S
-        ):
-            return
-        dt = t_s - t_prev
-        if not 0.0 < dt <= p.imu_dt_max_s:
-            return
-        th.learn(dt, self._roll, self._pitch)
+        )
+        self._thrust.command(t_s, thrust_n, mass_kg, sonar_hover, p.imu_dt_max_s, self._roll, self._pitch)
 
     def set_on_ground(self, t_s: float, on_ground: bool) -> None:
         """The runtime's word that the vehicle is on the ground (disarmed or landed): z = 0.
@@ -535,6 +446,7 @@ class Estimator(ABC):
         """
         if on_ground:
             if not self._on_ground:
+                self._filters_to_ground()
                 self._ground_state()
             self._on_ground = True
             self._dz_active = False
@@ -544,6 +456,7 @@ class Estimator(ABC):
                 self._dz_active = True
                 self._t_dz_start = t_s
                 self._n["dead_zone_entries"] += 1
+                self._filters_to_ground()
                 self._ground_state()
                 self._height_known = True
                 self._take_off(t_s)
@@ -609,26 +522,11 @@ class Estimator(ABC):
             healthy, reason = False, REASON_INTEGRITY_PREFIX + integrity
         x, y, z, vx, vy, vz, pos_std, vel_std = self._state(t_s)
         return StateEstimate(
-            timestamp_s=t_s,
-            x_m=x,
-            y_m=y,
-            z_m=z,
-            vx_m_s=vx,
-            vy_m_s=vy,
-            vz_m_s=vz,
-            roll_rad=self._roll,
-            pitch_rad=self._pitch,
-            yaw_rad=self._yaw,
-            rate_x_rad_s=self._wx,
-            rate_y_rad_s=self._wy,
-            rate_z_rad_s=self._wz,
-            healthy=healthy,
-            reason=reason,
-            pos_std_m=pos_std,
-            vel_std_m_s=vel_std,
-            flow_quality=self._flow_quality,
-            range_m=self._range_m,
-            integrity=integrity,
+            timestamp_s=t_s, x_m=x, y_m=y, z_m=z, vx_m_s=vx, vy_m_s=vy, vz_m_s=vz,
+            roll_rad=self._roll, pitch_rad=self._pitch, yaw_rad=self._yaw,
+            rate_x_rad_s=self._wx, rate_y_rad_s=self._wy, rate_z_rad_s=self._wz,
+            healthy=healthy, reason=reason, pos_std_m=pos_std, vel_std_m_s=vel_std,
+            flow_quality=self._flow_quality, range_m=self._range_m, integrity=integrity,
         )
 
     def take_events(self) -> list[tuple[float, str, str]]:
@@ -652,21 +550,7 @@ class Estimator(ABC):
         return self._mon.failed
 
     def stats(self) -> dict[str, int]:
-        """Counters since construction (a fresh dict).
-
-        ``imu/flow/range_accepted``; ``rejected_low_quality`` (flow below min_flow_quality),
-        ``rejected_stale`` (any kind; split in ``stale_imu/flow/range``), ``rejected_nonfinite``
-        (any kind), ``rejected_flow_interval``, ``rejected_flow_rate`` (beyond
-        flow_max_rate_rad_s), ``rejected_tilt`` (flow or sonar beyond max_tilt_rad),
-        ``rejected_no_attitude`` (before the first IMU sample); ``flow_below_min_height`` (not
-        used near the floor, not a fault), ``flow_innovation_rejected`` and ``flow_resets``
-        (fused gate); ``range_out_of_range`` (0, beyond max, or below min away from the floor),
-        ``range_dead_zone`` (below-minimum readings while bridging), ``range_outliers`` and
-        ``range_resets`` (gate, consistent-outlier re-initialisations); ``dead_zone_entries``,
-        ``imu_dt_clamped``, ``history_underrun`` (a measurement older than the kept history),
-        ``xy_resets``, ``thrust_rejected``; ``range_timeout_resets`` (height reset by the sonar
-        fusion timeout), ``integrity_trips``.
-        """
+        """Counters since construction (a fresh dict; the names and meanings: :data:`COUNTERS`)."""
         return dict(self._n)
 
     @property

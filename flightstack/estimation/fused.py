@@ -23,9 +23,10 @@ from __future__ import annotations
 import math
 
 from flightstack.estimation.attitude import HistEntry
-from flightstack.estimation.base import Estimator, PipelineState
+from flightstack.estimation.base import Estimator
 from flightstack.estimation.kalman import kf_predict, kf_update_v
 from flightstack.estimation.params import EstimatorParams
+from flightstack.estimation.pipeline import PipelineState
 
 _sin = math.sin
 _cos = math.cos
@@ -141,7 +142,7 @@ class FusedEstimator(Estimator):
     def _flow_low_quality(self, dt: float) -> None:
         pass  # the filter's velocity rides on the IMU until flow is good again
 
-    def _dead_zone_entered(self, t_imu: float) -> None:
+    def _dead_zone_entered(self) -> None:
         pass  # the height rides on the accelerometer through the dead zone
 
     def _below_min_reading(self, lo_m: float) -> None:
@@ -149,6 +150,9 @@ class FusedEstimator(Estimator):
 
     def _range_taken(self, t: float, h: float, reset: bool) -> None:
         pass  # the shared vertical filter is this pipeline's z
+
+    def _ground_state(self) -> None:
+        pass  # the Kalman axes are the whole state (set by the shared estimator)
 
     def _take_off(self, t_s: float) -> None:
         pass  # the ground state is the take-off state

@@ -15,6 +15,19 @@ GROUND_VAR = 1e-6
 GROUND_BIAS_VAR_M2_S4 = 0.05**2
 
 
+def initial_axes(acc_bias_init_m_s2: float, on_ground: bool) -> tuple[list[float], list[float], list[float]]:
+    """The (x, y, z) axes at start: at rest on the floor, or (``on_ground`` False) with the
+    height and velocity unknown until the sensors speak; the bias to its initial 1-sigma."""
+    b0 = acc_bias_init_m_s2 * acc_bias_init_m_s2
+    kx = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, GROUND_VAR, 0.0, b0]
+    ky = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, GROUND_VAR, 0.0, b0]
+    kz = [0.0, 0.0, 0.0, GROUND_VAR, 0.0, 0.0, GROUND_VAR, 0.0, b0]
+    if not on_ground:
+        kz[3] = 25.0
+        kx[6] = ky[6] = kz[6] = 1.0
+    return kx, ky, kz
+
+
 def kf_predict(k: list[float], a: float, h: float, qa: float, qb: float) -> None:
     """Constant-acceleration step of one axis: p += v h + (a - b) h^2/2, v += (a - b) h.
 

@@ -21,8 +21,9 @@ from __future__ import annotations
 import math
 
 from flightstack.estimation.attitude import HistEntry
-from flightstack.estimation.base import Estimator, PipelineState
+from flightstack.estimation.base import Estimator
 from flightstack.estimation.params import EstimatorParams
+from flightstack.estimation.pipeline import PipelineState
 
 _sin = math.sin
 _cos = math.cos
@@ -144,8 +145,9 @@ class PaperEstimator(Estimator):
         self._t_h_last = t
         self._z = -h
 
-    def _dead_zone_entered(self, t_imu: float) -> None:
-        if self._t_h_last is not None:
+    def _dead_zone_entered(self) -> None:
+        t_imu = self._t_imu
+        if self._t_h_last is not None and t_imu is not None:
             # z holds the last sonar height: start the thrust model from where that height has
             # moved to since, not from the stale value
             z0 = -self._h_last + self._vz * (t_imu - self._t_h_last)
@@ -164,7 +166,6 @@ class PaperEstimator(Estimator):
     # ------------------------------------------------------------------ ground, take-off
 
     def _ground_state(self) -> None:
-        super()._ground_state()
         self._z = 0.0
         self._vx = self._vy = self._vz = 0.0
 

@@ -244,6 +244,21 @@ class ThrustModel:
         tt = self.t_s
         return tt is not None and self.mass_kg > 0.0 and t - tt <= stale_s
 
+    def command(self, t_s: float, thrust_n: float, mass_kg: float, sonar_hover: bool,
+                max_dt_s: float, roll: float, pitch: float) -> None:
+        """A (validated) thrust command at ``t_s``; ``sonar_hover``: the ratio may be learnt now
+        (over the step since the previous command, at most ``max_dt_s``)."""
+        t_prev = self.t_s
+        self.thrust_n = thrust_n
+        self.mass_kg = mass_kg
+        self.t_s = t_s
+        if t_prev is None or not sonar_hover or thrust_n <= 0.0:
+            return
+        dt = t_s - t_prev
+        if not 0.0 < dt <= max_dt_s:
+            return
+        self.learn(dt, roll, pitch)
+
     def learn(self, dt: float, roll: float, pitch: float) -> None:
         """One step of the hover-ratio filter at the current thrust and attitude."""
         ratio = self._g_m_s2 * self.mass_kg / (self.thrust_n * _cos(roll) * _cos(pitch))
