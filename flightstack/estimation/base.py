@@ -239,7 +239,7 @@ class Estimator(PipelineContract):
         self._hist.push(t, roll, pitch, yaw, wx, wy, kx[1], ky[1], kz[1], kz[0])
 
     def on_flow(self, s: FlowSample) -> None:
-        """Take one PX4FLOW sample (OPTICAL_FLOW_RAD conventions, see module docstring).
+        """Take one PX4FLOW sample (OPTICAL_FLOW_RAD conventions: :mod:`~flightstack.estimation.flow`).
 
         Parameters
         ----------
