@@ -2,12 +2,12 @@
 
 Two modes share one parameter set:
 
-- ``"paper"``: the paper's pipeline (Sec. 5.1.1): PX4FLOW body velocity (flow scaled by distance,
-  gyro compensated, tilt compensated) rotated by heading and integrated into x, y; z from the
-  sonar with outlier rejection; z_dot by filtered differentiation of the sonar.
-- ``"fused"``: a Kalman filter per NED axis (position, velocity, accelerometer bias) predicting
-  with the IMU and updating with flow velocity and sonar height, with innovation gating and
-  EKF2-style quality-dependent flow noise (protocols.md B.5).
+- ``"paper"`` (paper.py): the paper's pipeline (Sec. 5.1.1): PX4FLOW body velocity (flow scaled
+  by distance, gyro compensated, tilt compensated) rotated by heading and integrated into x, y; z
+  from the sonar with outlier rejection; z_dot by filtered differentiation of the sonar.
+- ``"fused"`` (fused.py): a Kalman filter per NED axis (position, velocity, accelerometer bias)
+  predicting with the IMU and updating with flow velocity and sonar height, with innovation gating
+  and EKF2-style quality-dependent flow noise (``calcOptFlowMeasVar``, see flow.py).
 
 Defaults cite their source where one exists (PX4 EKF2 ``module.yaml``, PX4 ``px4flow.cpp``,
 PX4-Flow firmware); the rest are our tuning against the simulator's default sensor profile.
