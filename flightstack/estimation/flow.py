@@ -1,7 +1,7 @@
 """PX4FLOW measurement model (both pipelines): a flow sample's body velocity and its noise.
 
-Conventions (core/types.py FlowSample; MAVLink OPTICAL_FLOW_RAD)
-----------------------------------------------------------------
+Conventions (docs/protocols.md#px4flow-mavlink, core/types.py FlowSample)
+-------------------------------------------------------------------------
 For body velocity (v_x, v_y) FRD, body rates (w_x, w_y), distance along the optical axis d and
 integration time dt, the camera reports ``integrated_x = (w_x - v_y/d) dt``,
 ``integrated_y = (w_y + v_x/d) dt`` and ``integrated_*gyro = w dt`` (+ its gyro bias). So the
@@ -32,7 +32,8 @@ def body_velocity(ix: float, iy: float, gx: float, gy: float, inv_dt: float, d: 
 
 
 def velocity_std(p: EstimatorParams, quality: int, inv_dt: float, d: float) -> float:
-    """1-sigma noise of :func:`body_velocity`, m/s (EKF2 ``calcOptFlowMeasVar``).
+    """1-sigma noise of :func:`body_velocity`, m/s (EKF2 ``calcOptFlowMeasVar``,
+    docs/protocols.md#px4flow-in-px4-ekf2).
 
     The flow-rate noise is linear in quality between ``flow_noise_best_rad_s`` (255) and
     ``flow_noise_worst_rad_s`` (``min_flow_quality``), white-noise scaled from

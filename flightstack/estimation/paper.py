@@ -35,7 +35,8 @@ _TWO_PI = 2.0 * math.pi
 # and the grace before that starts (one nominal 10 Hz flow period).
 _LOST_VEL_STD_M_S = 0.5
 _FLOW_GRACE_S = 0.1
-# PX4FLOW triggers its sonar every 100 ms; used only for the confidence of z_dot.
+# PX4FLOW triggers its sonar every 100 ms (docs/protocols.md#px4flow-sonar); only for the
+# confidence of z_dot.
 _SONAR_NOMINAL_PERIOD_S = 0.1
 # A sonar-derivative step longer than this is not differentiated (a gap, not a rate).
 _VZ_MAX_GAP_S = 0.5

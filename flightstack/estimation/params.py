@@ -7,7 +7,7 @@ Two modes share one parameter set:
   from the sonar with outlier rejection; z_dot by filtered differentiation of the sonar.
 - ``"fused"`` (fused.py): a Kalman filter per NED axis (position, velocity, accelerometer bias)
   predicting with the IMU and updating with flow velocity and sonar height, with innovation gating
-  and EKF2-style quality-dependent flow noise (``calcOptFlowMeasVar``, see flow.py).
+  and EKF2-style quality-dependent flow noise (docs/protocols.md#px4flow-in-px4-ekf2; flow.py).
 
 Defaults cite their source where one exists (PX4 EKF2 ``module.yaml``, PX4 ``px4flow.cpp``,
 PX4-Flow firmware); the rest are our tuning against the simulator's default sensor profile.

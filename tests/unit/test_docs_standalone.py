@@ -44,8 +44,6 @@ OUTSIDE_PATHS = ("../shared", "/work/shared", "shared/reference/", "shared/seeds
 PENDING: set[str] = {
     "drivers/asctec_backend.py",
     "drivers/px4_backend.py",
-    "flightstack/estimation/estimator.py",
-    "flightstack/estimation/params.py",
 }
 
 TEXT_SUFFIXES = {
