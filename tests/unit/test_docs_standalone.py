@@ -41,10 +41,7 @@ OUTSIDE_PATHS = ("../shared", "/work/shared", "shared/reference/", "shared/seeds
 # Files other helpers own this session still carry the old references; the lead applies the
 # replacements listed for them after merging and then empties this set (the test fails on an
 # entry that no longer has a hit, so the set cannot go stale).
-PENDING: set[str] = {
-    "drivers/asctec_backend.py",
-    "drivers/px4_backend.py",
-}
+PENDING: set[str] = set()
 
 TEXT_SUFFIXES = {
     ".py", ".pyi", ".c", ".h", ".md", ".txt", ".toml", ".cfg", ".ini", ".yaml", ".yml", ".json",
