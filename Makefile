@@ -22,12 +22,14 @@ run: $(STAMP)
 	$(BIN)/flightstack run missions/default.yaml --log runs/default.csv --report runs/default_report
 
 # Two phases: the lockstep tests on every core (pytest-xdist), then the tests that pace themselves
-# by the wall clock or start their own worker processes (marked `serial` in tests/conftest.py)
-# one at a time, so their timing is not shared with another worker. TEST_JOBS=0 runs phase one in-process too.
+# by the wall clock or start their own worker processes (marked `realtime` in tests/conftest.py) on
+# two workers, file by file, never beside the CPU-bound lockstep flights. TEST_JOBS=0 runs phase
+# one in-process; TEST_JOBS_REALTIME=0 runs phase two one test at a time.
 TEST_JOBS ?= auto
+TEST_JOBS_REALTIME ?= 2
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -p no:cacheprovider -n $(TEST_JOBS) -m "not long and not serial"
-	$(BIN)/python -m pytest -q -p no:cacheprovider -m "serial and not long"
+	$(BIN)/python -m pytest -q -p no:cacheprovider -n $(TEST_JOBS) -m "not long and not realtime"
+	$(BIN)/python -m pytest -q -p no:cacheprovider -n $(TEST_JOBS_REALTIME) --dist loadfile -m "realtime and not long"
 
 test-long: $(STAMP)
 	$(BIN)/python -m pytest -q -p no:cacheprovider -m "long or not long"

@@ -1,12 +1,14 @@
-"""Test-suite layout: which tests may run in parallel.
+"""Test-suite layout: which tests may share the machine.
 
 `make test` runs in two phases (Makefile): the lockstep tests on every core with pytest-xdist
-(`-m "not serial"`), then the tests marked ``serial`` one at a time. A test is ``serial`` when it
-paces itself by the wall clock (real-time flights against the simulated PX4 vehicle or the AscTec
-emulator, MAVSDK, ptys, loopback UDP with timing, the standby daemon) or starts its own pool of
-worker processes: such a test measures timing or needs spare CPU, so it must not share the machine
-with another worker. The set below is by file; a new real-time test file belongs in it (or marks
-itself with ``pytestmark = pytest.mark.serial``).
+(`-m "not realtime"`), then the tests marked ``realtime`` on two workers, file by file
+(`--dist loadfile`). A test is ``realtime`` when it paces itself by the wall clock (real-time
+flights against the simulated PX4 vehicle or the AscTec emulator, MAVSDK, ptys, loopback UDP with
+timing, the standby daemon) or starts its own pool of worker processes: it measures timing or
+needs spare CPU, so it never runs beside the CPU-bound lockstep flights. Measured on two cores:
+the real-time phase took 11.9 min one at a time and 6.8 min on two workers, where its only failure
+was a race in a test's own polling, since fixed. The set below is by file; a new real-time test file belongs in it (or marks itself
+with ``pytestmark = pytest.mark.realtime``).
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import pytest
 _ROOT = Path(__file__).resolve().parent
 
 # directories whose every test is real time (or spawns processes)
-_SERIAL_DIRS = (
+_REALTIME_DIRS = (
     "integration/px4",
     "integration/px4dds",
     "integration/asctec",
@@ -27,7 +29,7 @@ _SERIAL_DIRS = (
     "contract",
 )
 # single files elsewhere that fly in real time or time loopback links
-_SERIAL_FILES = (
+_REALTIME_FILES = (
     "integration/runtime/test_flight.py",
     "integration/runtime/test_operator.py",
     "integration/safety/test_never_lose_the_vehicle.py",
@@ -45,19 +47,19 @@ _SERIAL_FILES = (
 
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line(
-        "markers", "serial: real-time or process-spawning test; runs after the parallel phase, one at a time"
+        "markers", "realtime: wall-clock-paced or process-spawning test; runs in the second phase of make test"
     )
 
 
-def _is_serial(path: Path) -> bool:
+def _is_realtime(path: Path) -> bool:
     try:
         rel = path.resolve().relative_to(_ROOT).as_posix()
     except ValueError:
         return False
-    return any(rel == p or rel.startswith(p.rstrip("/") + "/") for p in (*_SERIAL_DIRS, *_SERIAL_FILES))
+    return any(rel == p or rel.startswith(p.rstrip("/") + "/") for p in (*_REALTIME_DIRS, *_REALTIME_FILES))
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
-        if _is_serial(Path(str(item.path))):
-            item.add_marker(pytest.mark.serial)
+        if _is_realtime(Path(str(item.path))):
+            item.add_marker(pytest.mark.realtime)

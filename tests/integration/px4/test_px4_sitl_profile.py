@@ -151,7 +151,10 @@ def test_sigkill_of_the_stack_in_the_air_the_vehicle_lands_and_disarms_itself(tm
         stack.wait(5.0)
         t_kill = time.monotonic()
         while time.monotonic() - t_kill < 30.0:
-            if any(e["event"] == "disarmed" for e in vehicle_events(ev_path)):
+            evs = vehicle_events(ev_path)
+            t_dis = [e["mono_s"] for e in evs if e["event"] == "disarmed"]
+            # stop once a truth sample after the disarm is on file (the last one must show it)
+            if t_dis and any(e["event"] == "truth" and e["mono_s"] > t_dis[0] for e in evs):
                 break
             time.sleep(0.2)
     finally:

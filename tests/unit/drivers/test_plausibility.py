@@ -22,7 +22,7 @@ from drivers.px4_watchdog import LinkSinks, VehicleLink, free_udp_port
 from flightstack.core.bus import Latest
 
 # the cost check and the flood on a loopback socket need the machine to themselves (tests/conftest.py)
-pytestmark = pytest.mark.serial
+pytestmark = pytest.mark.realtime
 
 # ----------------------------------------------------------------------------- limits
 
