@@ -124,6 +124,14 @@ def _wait_for(path: Path, text: str, proc: subprocess.Popen[bytes], timeout_s: f
     raise AssertionError(f"no {text!r} in {path}")
 
 
+def _run_cmd(tmp_path: Path, backend: str, flow_port: int, log: Path) -> list[str]:
+    """`flightstack run` of the flood mission on ``backend`` with the flow on ``flow_port``."""
+    return [
+        sys.executable, "-m", "flightstack.cli", "run", str(tmp_path / "m.yaml"), "--backend", backend,
+        "--flow", f"udpin:127.0.0.1:{flow_port}", "--log", str(log), "--quiet",
+    ]
+
+
 def _judge(log: Path, rc: int) -> tuple[str, dict[str, Any]]:
     ev = Path(str(log) + ".events.csv").read_text()
     meta = json.loads(Path(str(log) + ".meta.json").read_text())
@@ -172,20 +180,7 @@ def _px4_flood_flight(tmp_path: Path, hover_s: float, flood_s: float) -> None:
     run: subprocess.Popen[bytes] | None = None
     try:
         run = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "flightstack.cli",
-                "run",
-                str(tmp_path / "m.yaml"),
-                "--backend",
-                f"px4:udpin://127.0.0.1:{port}",
-                "--flow",
-                f"udpin:127.0.0.1:{flow_port}",
-                "--log",
-                str(log),
-                "--quiet",
-            ],
+            _run_cmd(tmp_path, f"px4:udpin://127.0.0.1:{port}", flow_port, log),
             cwd=ROOT,
             env=ENV,
             stdout=subprocess.PIPE,
@@ -254,20 +249,7 @@ def _asctec_flood_flight(tmp_path: Path, hover_s: float, flood_s: float) -> None
         assert vehicle.stdout is not None
         pty = vehicle.stdout.readline().decode().strip()
         run = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "flightstack.cli",
-                "run",
-                str(tmp_path / "m.yaml"),
-                "--backend",
-                f"asctec:{pty}",
-                "--flow",
-                f"udpin:127.0.0.1:{flow_port}",
-                "--log",
-                str(log),
-                "--quiet",
-            ],
+            _run_cmd(tmp_path, f"asctec:{pty}", flow_port, log),
             cwd=ROOT,
             env=ENV,
             capture_output=True,
